@@ -13,10 +13,10 @@ from importlib import resources
 
 import numpy as np
 
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.frequency import frequency_response
+from app.engine.core.statespace import StateSpace
 from app.engine.diagnose import diagnose
-from app.engine.fdata import FrequencyData
-from app.engine.frequency import frequency_response
-from app.engine.statespace import StateSpace
 from benchmarks import Case
 
 OMEGA = np.geomspace(20.0, 3000.0, 600)
@@ -59,7 +59,7 @@ def cases() -> Iterator[Case]:
     quiet_est = [FrequencyData(fd.omega_rad_s, fd.channels, fd.response) for fd in quiet]
     yield Case("diagnose 4 states vs 2x2 x 600 pts: noise only, sigma estimated", lambda: diagnose(m4, quiet_est),
                repeat=3)
-    from app.engine.rig import build_rig, load_preset, with_parameters
+    from app.engine.structure.rig import build_rig, load_preset, with_parameters
 
     desc = load_preset("seed-rig")
     rig = build_rig(desc).model

@@ -12,8 +12,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from app.engine import frequency
-from app.engine.statespace import StateSpace
+from app.engine.core import frequency
+from app.engine.core.statespace import StateSpace
 from benchmarks import Case
 
 

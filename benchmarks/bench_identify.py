@@ -18,10 +18,10 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from app.engine.fdata import FrequencyData
-from app.engine.frequency import frequency_response
-from app.engine.identify import identify
-from app.engine.statespace import StateSpace
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.frequency import frequency_response
+from app.engine.core.statespace import StateSpace
+from app.engine.identification.identify import identify
 from benchmarks import Case
 
 WN = [204.0, 546.0, 1503.0, 2400.0]

@@ -18,8 +18,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from app.engine.modal import modal_form, reduce
-from app.engine.rig import build_rig, load_preset
+from app.engine.structure.modal import modal_form, reduce
+from app.engine.structure.rig import build_rig, load_preset
 from benchmarks import Case
 
 

@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from app.engine.lobes import turning_lobes
-from app.engine.rig import build_rig, load_preset
-from app.engine.rootlocus import affine_root_locus, rank_one_factor
-from app.engine.stability import b_max
-from app.engine.statespace import StateSpace
+from app.engine.core.statespace import StateSpace
+from app.engine.stability.bmax import b_max
+from app.engine.stability.lobes import turning_lobes
+from app.engine.stability.rootlocus import affine_root_locus, rank_one_factor
+from app.engine.structure.rig import build_rig, load_preset
 from benchmarks import Case
 
 
@@ -112,7 +112,7 @@ def cases() -> Iterator[Case]:
     small_gains = np.linspace(0.0, 200.0, 1000)
 
     def ours_small() -> Any:
-        from app.engine.rootlocus import model_root_locus
+        from app.engine.stability.rootlocus import model_root_locus
 
         loc = model_root_locus(small, "u", "dy_a", 0.0, 200.0, 1000, check_gains=0)
         return loc.gains, loc.poles

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from app.engine.statespace import StateSpace
+from app.engine.core.statespace import StateSpace
 from app.engine.synthesis import GeneralizedPlant, from_model, plant_from_arrays, synthesize
 from app.engine.synthesis.verify import Controller, closed_loop, hinf_norm
 from benchmarks import Case

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from app.engine.statespace import StateSpace
+from app.engine.core.statespace import StateSpace
 
 
 def lightly_damped(

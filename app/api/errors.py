@@ -24,7 +24,7 @@ from sqlalchemy.exc import DataError, IntegrityError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.domains.errors import ServiceError
-from app.engine.errors import EngineError
+from app.engine.core.errors import EngineError
 
 log = logging.getLogger("hilstab.api")
 

@@ -15,8 +15,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from app.engine.fdata import FrequencyData, from_dict, parse_frf_csv
-from app.engine.statespace import StateSpace
+from app.engine.core.fdata import FrequencyData, from_dict, parse_frf_csv
+from app.engine.core.statespace import StateSpace
 
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1

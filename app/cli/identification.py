@@ -25,8 +25,8 @@ from app.cli.common import (
     read_json,
     table,
 )
-from app.engine.compare import compare
-from app.engine.identify import DEFAULT_MAX_ORDER, identify, pick_level
+from app.engine.identification.compare import compare
+from app.engine.identification.identify import DEFAULT_MAX_ORDER, identify, pick_level
 
 
 def _order(text: str) -> int | str:

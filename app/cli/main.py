@@ -17,7 +17,7 @@ from sqlalchemy.exc import OperationalError
 import app
 from app.cli import db, diagnosis, identification, models, rig, seed, server, stability, synthesis
 from app.cli.common import EXIT_USAGE, CliError
-from app.engine.errors import EngineError
+from app.engine.core.errors import EngineError
 
 COMMANDS: list[ModuleType] = [
     server,

@@ -24,8 +24,8 @@ from app.cli.common import (
     load_model_file,
     table,
 )
-from app.engine import frequency
-from app.engine.statespace import pole_table
+from app.engine.core import frequency
+from app.engine.core.statespace import pole_table
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

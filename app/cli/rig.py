@@ -14,9 +14,9 @@ from collections.abc import Mapping
 from typing import Any
 
 from app.cli.common import EXIT_OK, CliError, add_json_flag, emit, load_model_file, read_json, table
-from app.engine.modal import METHODS
-from app.engine.modal import reduce as engine_reduce
-from app.engine.rig import RigDescription, build_rig, list_presets, load_preset
+from app.engine.structure.modal import METHODS
+from app.engine.structure.modal import reduce as engine_reduce
+from app.engine.structure.rig import RigDescription, build_rig, list_presets, load_preset
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -31,8 +31,8 @@ from app.domains.analyses.stability_service import (
     rig_root_locus_result,
     stability_result,
 )
-from app.engine.rig import build_rig, list_presets
-from app.engine.stability import b_max, cutting_coefficient_to_model_units
+from app.engine.stability.bmax import b_max, cutting_coefficient_to_model_units
+from app.engine.structure.rig import build_rig, list_presets
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from app.cli.common import EXIT_OK, MODEL_KEYS, CliError, add_json_flag, emit, read_json, table
-from app.engine.statespace import StateSpace
+from app.engine.core.statespace import StateSpace
 from app.engine.synthesis import METHODS, from_model, plant_from_dict, synthesize
 from app.engine.synthesis.compare import report
 

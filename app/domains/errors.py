@@ -1,6 +1,6 @@
 """Service-level errors, mapped to HTTP by the one handler in ``app.api.errors``.
 
-Engine errors (``app.engine.errors.EngineError``) are invalid data: 422. These are the
+Engine errors (``app.engine.core.errors.EngineError``) are invalid data: 422. These are the
 other answers a service gives: an unknown id (404), a conflict with what is stored (409),
 a request over a configured limit (413), a missing or wrong token (401).
 """

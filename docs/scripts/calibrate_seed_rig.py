@@ -14,8 +14,8 @@ import sys
 
 import numpy as np
 
-from app.engine.calibrate import calibrate
-from app.engine.rig import build_rig, get_parameter, load_preset, with_parameters
+from app.engine.structure.calibrate import calibrate
+from app.engine.structure.rig import build_rig, get_parameter, load_preset, with_parameters
 
 PATHS = ["actuators[0].kp_N_per_m", "segments[1].section.b_m", "segments[9].section.b_m", "actuators[0].kd_Ns_per_m"]
 

@@ -10,10 +10,10 @@ from importlib import resources
 
 import numpy as np
 
-from app.engine.frequency import direct_response, frequency_response
-from app.engine.modal import reduce
-from app.engine.rig import build_rig, load_preset
-from app.engine.statespace import StateSpace, natural_frequency_damping
+from app.engine.core.frequency import direct_response, frequency_response
+from app.engine.core.statespace import StateSpace, natural_frequency_damping
+from app.engine.structure.modal import reduce
+from app.engine.structure.rig import build_rig, load_preset
 
 MEASURED = ["y_a", "y_t", "dy_a", "dy_t"]
 

@@ -10,7 +10,7 @@ from sqlalchemy import text
 
 from app.domains.analyses.service import Subjects, cached_analysis, request_hash
 from app.engine import ENGINE_VERSION
-from app.engine.errors import InvalidParameterError
+from app.engine.core.errors import InvalidParameterError
 
 
 def make_model(client: TestClient, name: str = "m") -> int:
@@ -85,7 +85,7 @@ def test_non_finite_results_are_refused(client: TestClient, row_counts) -> None:
 
 
 def test_non_finite_request_numbers_are_422_naming_the_field(client: TestClient, row_counts) -> None:
-    from app.engine.errors import NonFiniteError
+    from app.engine.core.errors import NonFiniteError
 
     mid = make_model(client)
     before = row_counts()

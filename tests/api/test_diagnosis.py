@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from fastapi.testclient import TestClient
 
-from tests.engine.diagnose_cases import CHANNELS, OMEGA, channel_matrix, eq520, noisy
+from tests.engine.diagnose.diagnose_cases import CHANNELS, OMEGA, channel_matrix, eq520, noisy
 
 W = np.geomspace(20.0, 3000.0, 300)
 
@@ -136,7 +136,7 @@ def test_unstable_model_is_diagnosed_with_impact_null_and_the_reason(client: Tes
 
 
 def test_a_rig_built_model_gets_a_physical_explanation(client: TestClient) -> None:
-    from app.engine.rig import build_rig, load_preset, with_parameters
+    from app.engine.structure.rig import build_rig, load_preset, with_parameters
 
     rig = client.post("/api/v1/rigs", json={"preset": "seed-rig"}).json()
     mid = client.post(f"/api/v1/rigs/{rig['id']}/build").json()["model_id"]

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from app.engine.frequency import frequency_response
-from app.engine.statespace import StateSpace
+from app.engine.core.frequency import frequency_response
+from app.engine.core.statespace import StateSpace
 from tests.helpers import TWO_MODE_WN_RAD_S, TWO_MODE_ZETA, two_mode_truth
 
 WN = TWO_MODE_WN_RAD_S

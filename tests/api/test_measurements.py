@@ -133,7 +133,7 @@ def test_list_filter_and_delete(client: TestClient, row_counts) -> None:
 def test_delete_with_identified_model_is_409(client: TestClient, row_counts) -> None:
     mid = upload(client, two_channel_csv()).json()["id"]
     from app.domains.models.service import store_model
-    from app.engine.statespace import StateSpace
+    from app.engine.core.statespace import StateSpace
 
     with client.app.state.sessionmaker.begin() as session:
         store_model(session, StateSpace.from_arrays([[-1.0]], [[1.0]], [[1.0]]), "identified",

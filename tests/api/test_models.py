@@ -11,8 +11,8 @@ from fastapi.testclient import TestClient
 
 from app.api.deps import SessionDep
 from app.domains.models import service as model_service
-from app.engine.errors import InvalidParameterError
-from app.engine.statespace import StateSpace
+from app.engine.core.errors import InvalidParameterError
+from app.engine.core.statespace import StateSpace
 from tests.helpers import exact_poles, lightly_damped
 
 SUMMARY_KEYS = {"id", "name", "n_states", "inputs", "outputs", "units", "source", "parent_id", "created_at"}

@@ -43,8 +43,8 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from app.engine.frequency import frequency_response
-from app.engine.statespace import StateSpace
+from app.engine.core.frequency import frequency_response
+from app.engine.core.statespace import StateSpace
 from tests.api.test_rigs import small_doc
 from tests.helpers import lightly_damped
 

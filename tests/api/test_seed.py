@@ -14,7 +14,7 @@ REFERENCE = Path(__file__).resolve().parents[3] / "shared" / "reference" / "publ
 
 
 def b_limit(sys, omega: np.ndarray) -> float:
-    """-1 / (2 min Re g_yt,w) by one dense solve per frequency (independent of app.engine.frequency)."""
+    """-1 / (2 min Re g_yt,w) by one dense solve per frequency (independent of app.engine.core.frequency)."""
     yt, w = sys.outputs.index("y_t"), sys.inputs.index("w")
     re = [(sys.C @ np.linalg.solve(1j * om * np.eye(4) - sys.A, sys.B))[yt, w].real for om in omega]
     return -1.0 / (2.0 * min(re))

@@ -10,8 +10,8 @@ import pytest
 from fastapi.testclient import TestClient
 from scipy.optimize import linear_sum_assignment
 
-from app.engine.frequency import direct_response
-from app.engine.statespace import StateSpace
+from app.engine.core.frequency import direct_response
+from app.engine.core.statespace import StateSpace
 from tests.api.test_rigs import small_doc
 from tests.helpers import published_models
 
@@ -173,8 +173,8 @@ def test_rig_pd_optimum_contract(client: TestClient, small_rig: int) -> None:
     assert d["b_max_unit"] == "N/m"
     # independent: the engine's rig rebuilt from the same document, its closed loop at the
     # returned K_D values; b_max by the generic stability function, zeta by a direct eig
-    from app.engine.rig import RigDescription, build_rig
-    from app.engine.stability import b_max
+    from app.engine.stability.bmax import b_max
+    from app.engine.structure.rig import RigDescription, build_rig
 
     rig = build_rig(RigDescription.from_dict(small_doc("stability rig")))
     for kd, value in ((d["kd_opt"], d["b_max_at_opt"]), (d["kd_base"], d["b_max_base"])):
@@ -203,7 +203,7 @@ def test_milling_from_a_stored_measurement(client: TestClient, row_counts) -> No
     e = eq_5_20_body()
     sys_ = StateSpace.from_arrays(e["A"], e["B"], e["C"], inputs=e["inputs"], outputs=e["outputs"])
     w = np.linspace(50.0, 3000.0, 6000)
-    from app.engine.frequency import frequency_response
+    from app.engine.core.frequency import frequency_response
 
     g = frequency_response(sys_, w, outputs=["y_t"], inputs=["w"])[0, 0]
     meas = {"name": "measured y_t/w", "units": {"length": "mm", "force": "N"}, "omega_rad_s": w.tolist(),

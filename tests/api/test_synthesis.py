@@ -7,8 +7,8 @@ from collections.abc import Callable
 import numpy as np
 from fastapi.testclient import TestClient
 
-from app.engine.statespace import StateSpace
-from tests.engine.synthesis_cases import published_model
+from app.engine.core.statespace import StateSpace
+from tests.engine.synthesis.synthesis_cases import published_model
 
 
 def _post_model(client: TestClient, sys: StateSpace, name: str = "eq-5.20") -> int:

@@ -82,7 +82,7 @@ def test_frf_json_matches_the_analytic_response(tmp_path, capsys) -> None:
 
 
 def test_frf_csv_output_loads_back_as_a_measurement(tmp_path, capsys) -> None:
-    from app.engine.fdata import parse_frf_csv
+    from app.engine.core.fdata import parse_frf_csv
 
     code, out, _ = run(capsys, "frf", write_model(tmp_path, oscillator()), "--omega", "1", "10", "100")
     assert code == 0

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from app.cli.main import main
-from app.engine.statespace import StateSpace
-from tests.engine.diagnose_cases import CHANNELS, channel_matrix, eq520, noisy
+from app.engine.core.statespace import StateSpace
+from tests.engine.diagnose.diagnose_cases import CHANNELS, channel_matrix, eq520, noisy
 
 W = np.geomspace(20.0, 3000.0, 300)
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from app.cli.main import main
-from app.engine.frequency import direct_response
-from app.engine.rig import load_preset
-from app.engine.statespace import StateSpace
+from app.engine.core.frequency import direct_response
+from app.engine.core.statespace import StateSpace
+from app.engine.structure.rig import load_preset
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:

@@ -48,7 +48,7 @@ def test_bmax_json_and_single_mode_formula(capsys, tmp_path: Path, model_file: s
 def test_lobes_matches_the_service_result(capsys, model_file: str) -> None:
     from app.domains.analyses.stability_schemas import StabilityRequest
     from app.domains.analyses.stability_service import stability_result
-    from app.engine.statespace import StateSpace
+    from app.engine.core.statespace import StateSpace
 
     code, out, _ = run(capsys, "lobes", model_file, "--cutting-coefficient", "2000", "--speed-min", "1000",
                        "--speed-max", "10000", "--milling-teeth", "2", "--kt", "2000", "--json")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from app.cli.main import main
-from tests.engine.synthesis_cases import published_model
+from tests.engine.synthesis.synthesis_cases import published_model
 
 
 def test_synthesize_model_file_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

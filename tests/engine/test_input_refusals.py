@@ -14,15 +14,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.engine.calibrate import MAX_REGULARISATION, calibrate
-from app.engine.errors import EngineError
-from app.engine.fdata import FrequencyData
-from app.engine.identify import identify
-from app.engine.modal import reduce
-from app.engine.rig import RigDescription
-from app.engine.statespace import StateSpace
+from app.engine.core.errors import EngineError
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.statespace import StateSpace
+from app.engine.identification.identify import identify
+from app.engine.structure.calibrate import MAX_REGULARISATION, calibrate
+from app.engine.structure.modal import reduce
+from app.engine.structure.rig import RigDescription
 
-from .test_rig import small_rig
+from tests.engine.structure.test_rig import small_rig
 
 
 def _set(doc: dict[str, Any], path: list[Any], value: Any) -> dict[str, Any]:

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.engine.compare import compare
-from app.engine.fdata import FrequencyData
-from app.engine.fitmetrics import model_response_on
-from app.engine.statespace import StateSpace, response_unit_factor
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.statespace import StateSpace, response_unit_factor
+from app.engine.identification.compare import compare
+from app.engine.identification.fitmetrics import model_response_on
 
 
 def _oscillator(length: str) -> StateSpace:

@@ -40,7 +40,7 @@ from app.domains.analyses import repository as repo
 from app.domains.analyses.schemas import AnalysisDetail, AnalysisList, AnalysisMeta, AnalysisSummary
 from app.domains.errors import InvalidRequestError, not_found
 from app.engine import ENGINE_VERSION
-from app.engine.errors import NonFiniteError
+from app.engine.core.errors import NonFiniteError
 
 
 @dataclass(frozen=True)

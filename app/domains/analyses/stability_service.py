@@ -1,6 +1,6 @@
 """Stability analyses of stored models and rigs: b_max and lobes, root loci, PD optimum.
 
-The engine does the work (``app.engine.stability``, ``lobes``, ``milling``,
+The engine does the work (``app.engine.stability.bmax``, ``lobes``, ``milling``,
 ``rootlocus``, ``pdopt``). The ``*_result`` functions turn a validated request and an
 engine model into the answer's dict (the CLI prints the same dicts); the session-taking
 functions load the stored subject (404 for an unknown id) and go through
@@ -33,15 +33,15 @@ from app.domains.models.service import get_row as get_model_row
 from app.domains.models.service import to_state_space
 from app.domains.rigs.service import check_size, description_of
 from app.domains.rigs.service import get_row as get_rig_row
-from app.engine.errors import InvalidParameterError, UnknownChannelError
-from app.engine.fdata import FrequencyData
-from app.engine.lobes import turning_lobes
-from app.engine.milling import MillingSetup, milling_lobes, milling_lobes_frf
-from app.engine.pdopt import pd_optimum
-from app.engine.rig import RigModel, build_rig
-from app.engine.rootlocus import affine_root_locus, label_branches, model_root_locus
-from app.engine.stability import b_max, cutting_coefficient_to_model_units
-from app.engine.statespace import StateSpace
+from app.engine.core.errors import InvalidParameterError, UnknownChannelError
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.statespace import StateSpace
+from app.engine.stability.bmax import b_max, cutting_coefficient_to_model_units
+from app.engine.stability.lobes import turning_lobes
+from app.engine.stability.milling import MillingSetup, milling_lobes, milling_lobes_frf
+from app.engine.stability.pdopt import pd_optimum
+from app.engine.stability.rootlocus import affine_root_locus, label_branches, model_root_locus
+from app.engine.structure.rig import RigModel, build_rig
 
 #: Gains of a root locus checked against a direct eigenvalue solve in the service.
 CHECK_GAINS = 10

@@ -19,9 +19,9 @@ from app.domains.identification.schemas import (
 from app.domains.measurements.service import get_row as get_measurement_row
 from app.domains.measurements.service import to_frequency_data
 from app.domains.models.service import detail, get_row, store_model, to_state_space
-from app.engine.compare import compare as engine_compare
-from app.engine.identify import identify as engine_identify
-from app.engine.identify import pick_level
+from app.engine.identification.compare import compare as engine_compare
+from app.engine.identification.identify import identify as engine_identify
+from app.engine.identification.identify import pick_level
 
 #: Highest order ``"auto"`` tries when the request does not say.
 DEFAULT_AUTO_MAX_ORDER = 20

@@ -22,9 +22,9 @@ from app.domains.measurements.schemas import (
     MeasurementList,
     MeasurementSummary,
 )
-from app.engine import fdata
-from app.engine.fdata import FrequencyData
-from app.engine.statespace import validate_units
+from app.engine.core import fdata
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.statespace import validate_units
 
 
 def get_row(session: Session, measurement_id: int) -> Measurement:

@@ -24,7 +24,7 @@ from sqlalchemy.orm import Session
 
 from app.domains.models import repository as repo
 from app.domains.models.service import store_model
-from app.engine.statespace import StateSpace
+from app.engine.core.statespace import StateSpace
 
 INPUTS = ["u", "w"]
 OUTPUTS = ["y_a", "y_t", "dy_a", "dy_t"]

@@ -30,8 +30,8 @@ from app.domains.models.schemas import (
     PolesRead,
     ProvenanceRead,
 )
-from app.engine import frequency
-from app.engine.statespace import StateSpace, pole_table
+from app.engine.core import frequency
+from app.engine.core.statespace import StateSpace, pole_table
 
 
 def get_row(session: Session, model_id: int) -> Model:

@@ -6,7 +6,7 @@ from sqlalchemy.orm import Session
 
 from app.domains.models.service import detail, get_row, store_model, to_state_space
 from app.domains.reduction.schemas import ReduceRead, ReduceRequest
-from app.engine.modal import reduce as engine_reduce
+from app.engine.structure.modal import reduce as engine_reduce
 
 
 def reduce(session: Session, model_id: int, body: ReduceRequest) -> ReduceRead:

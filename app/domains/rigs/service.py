@@ -1,6 +1,6 @@
 """Rigs: validate and store descriptions (versioned), build FE models, modes, calibration.
 
-The engine does the work (``app.engine.rig``, ``app.engine.calibrate``); this layer
+The engine does the work (``app.engine.structure.rig``, ``app.engine.structure.calibrate``); this layer
 stores rig versions and the FE models built from them, and keeps requests within the
 server's limits before any numerics run.
 """
@@ -31,8 +31,8 @@ from app.domains.rigs.schemas import (
     RigSummary,
     RigVersion,
 )
-from app.engine.calibrate import calibrate as engine_calibrate
-from app.engine.rig import RigDescription, RigModel, build_rig, list_presets, load_preset
+from app.engine.structure.calibrate import calibrate as engine_calibrate
+from app.engine.structure.rig import RigDescription, RigModel, build_rig, list_presets, load_preset
 
 
 def get_row(session: Session, rig_id: int) -> Rig:

@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from app.engine.core.errors import InvalidParameterError, NotConvergedError
+from app.engine.core.frequency import evaluator
+from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
 from app.engine.diagnose.base import Effect, response_of
 from app.engine.diagnose.modes import pole
 from app.engine.diagnose.residual import Shared
-from app.engine.errors import InvalidParameterError, NotConvergedError
-from app.engine.frequency import evaluator
-from app.engine.statespace import ComplexArray, FloatArray, StateSpace
 
 DEFAULT_PADE_ORDER = 4
 #: Effects that have a linear state-space realisation.

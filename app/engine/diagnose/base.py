@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
+from app.engine.core.statespace import ComplexArray, FloatArray
 from app.engine.diagnose.residual import Shared, chi_square
-from app.engine.statespace import ComplexArray, FloatArray
 
 
 @dataclass(frozen=True)

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.engine.core.statespace import FloatArray
 from app.engine.diagnose.base import Components, Effect, Kind, Parts, register
 from app.engine.diagnose.residual import Shared
-from app.engine.statespace import FloatArray
 
 #: Largest delay considered, s (a rig's converters and filters add well under this).
 TAU_MAX_S = 0.05

@@ -3,9 +3,9 @@
 Examples
 --------
 >>> import numpy as np
->>> from app.engine.statespace import StateSpace
->>> from app.engine.fdata import FrequencyData
->>> from app.engine.frequency import frequency_response
+>>> from app.engine.core.statespace import StateSpace
+>>> from app.engine.core.fdata import FrequencyData
+>>> from app.engine.core.frequency import frequency_response
 >>> from app.engine.diagnose import diagnose
 >>> sys = StateSpace.from_arrays([[0, 1], [-1e4, -4.0]], [[0], [1e4]], [[1.0, 0]], inputs=["w"], outputs=["y_t"])
 >>> w = np.geomspace(10, 1000, 200)
@@ -28,6 +28,9 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from app.engine.core.errors import EngineError, InvalidParameterError
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.statespace import StateSpace, natural_frequency_damping, sort_poles
 from app.engine.diagnose.augment import DEFAULT_PADE_ORDER, AugmentedModel, augment
 from app.engine.diagnose.base import KINDS, public_confidence, response_of
 from app.engine.diagnose.modes import modal_data
@@ -41,9 +44,6 @@ from app.engine.diagnose.residual import (
     white_but_large,
 )
 from app.engine.diagnose.search import ALL_KINDS, DEFAULT_MAX_EFFECTS, PhysicalProposer, search
-from app.engine.errors import EngineError, InvalidParameterError
-from app.engine.fdata import FrequencyData
-from app.engine.statespace import StateSpace, natural_frequency_damping, sort_poles
 
 #: Upper limit on max_effects (each effect is a round of the search).
 MAX_EFFECTS_LIMIT = 8
@@ -170,7 +170,7 @@ def diagnose(
     max_effects
         Most effects to accept (default 4).
     rig
-        The rig description (``app.engine.rig.RigDescription``) the model was built
+        The rig description (``app.engine.structure.rig.RigDescription``) the model was built
         from, for ``parameter_error`` (see :mod:`app.engine.diagnose.physical`); ignored
         when the model is not that rig's build.
     rig_parameters
@@ -349,7 +349,7 @@ def _impact(model: StateSpace, aug: AugmentedModel | None, sh: Shared, out: str,
     }
     notes = []
     try:
-        from app.engine.stability import b_max
+        from app.engine.stability.bmax import b_max
     except ImportError:
         impact["b_max_note"] = "the stability module is not available"
         return impact

@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.engine.core.statespace import FloatArray
 from app.engine.diagnose.base import Components, Effect, Kind, Parts, register
 from app.engine.diagnose.residual import Shared
-from app.engine.statespace import FloatArray
 
 #: Gains outside [1 / GAIN_LIMIT, GAIN_LIMIT] in magnitude are not calibration errors.
 GAIN_LIMIT = 5.0

@@ -24,9 +24,9 @@ from typing import Any
 import numpy as np
 from scipy.signal import find_peaks
 
+from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
 from app.engine.diagnose.base import Components, Effect, Kind, Parts, register
 from app.engine.diagnose.residual import Shared
-from app.engine.statespace import ComplexArray, FloatArray, StateSpace
 
 #: Damping ratios above this are not a resonance the data can pin down.
 ZETA_MAX = 0.5

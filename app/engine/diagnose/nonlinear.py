@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from app.engine.core.statespace import FloatArray
 from app.engine.diagnose.base import Components, Effect, Kind, Parts, register
 from app.engine.diagnose.modes import (
     ZETA_MAX,
@@ -29,7 +30,6 @@ from app.engine.diagnose.modes import (
     propose_mode_shift,
 )
 from app.engine.diagnose.residual import Shared
-from app.engine.statespace import FloatArray
 
 
 class Nonlinearity(Kind):

@@ -6,7 +6,7 @@ A mode shift says *that* a mode sits elsewhere; for a model built from a stored 
 k_s, the gains K_P and K_D. ``parameter_error`` moves one rig parameter and rebuilds
 the model, so the explanation is physical, not a black box:
 
-1. the starting value comes from the rig calibration (:func:`app.engine.calibrate.calibrate`)
+1. the starting value comes from the rig calibration (:func:`app.engine.structure.calibrate.calibrate`)
    against the natural frequencies the cheap mode-shift scans read off the residual;
 2. the value is then refined on the chi-square of the whole response, each evaluation
    a rebuild of the rig (bounded Brent search on the log of the value);
@@ -24,12 +24,12 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from app.engine.core.errors import EngineError
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.statespace import FloatArray, StateSpace
 from app.engine.diagnose.base import Components, Effect, Kind, Parts, fit_effects, register
 from app.engine.diagnose.modes import candidate_modes, modal_data, propose_mode_shift
 from app.engine.diagnose.residual import Shared, chi_square, model_response_flat
-from app.engine.errors import EngineError
-from app.engine.fdata import FrequencyData
-from app.engine.statespace import FloatArray, StateSpace
 
 #: A parameter moved by more than this factor either way is a different design, not an error.
 FACTOR_LIMIT = 2.0
@@ -92,12 +92,12 @@ def proposer(
     Parameters
     ----------
     rig
-        The rig description (``app.engine.rig.RigDescription``) the model was built from.
+        The rig description (``app.engine.structure.rig.RigDescription``) the model was built from.
     parameters
         JSON paths of the parameters to try (default :func:`default_parameters`).
     """
-    from app.engine.calibrate import calibrate
-    from app.engine.rig import build_rig, get_parameter, with_parameters
+    from app.engine.structure.calibrate import calibrate
+    from app.engine.structure.rig import build_rig, get_parameter, with_parameters
 
     channels = list(sh.channels)
     built = build_rig(rig)

@@ -25,12 +25,12 @@ import numpy.typing as npt
 from scipy import stats
 from scipy.ndimage import median_filter
 
-from app.engine.errors import InvalidParameterError, UnknownChannelError
-from app.engine.fdata import FrequencyData
-from app.engine.fitmetrics import fit_metrics
-from app.engine.frequency import evaluator
-from app.engine.noise import estimate_noise
-from app.engine.statespace import ComplexArray, FloatArray, StateSpace, response_unit_factor
+from app.engine.core.errors import InvalidParameterError, UnknownChannelError
+from app.engine.core.fdata import FrequencyData
+from app.engine.core.frequency import evaluator
+from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace, response_unit_factor
+from app.engine.identification.fitmetrics import fit_metrics
+from app.engine.identification.noise import estimate_noise
 
 IntArray = npt.NDArray[np.int64]
 
@@ -47,7 +47,7 @@ BOOTSTRAP_REPLICATES = 100
 
 def unit_factor(model_units: dict[str, str], meas_units: dict[str, str]) -> float:
     """Factor turning a model response into the measurement's units (see
-    :func:`app.engine.statespace.response_unit_factor`)."""
+    :func:`app.engine.core.statespace.response_unit_factor`)."""
     return response_unit_factor(model_units, meas_units)
 
 
@@ -311,7 +311,7 @@ def _given_noise(
     fds: Sequence[FrequencyData], channels: Sequence[tuple[str, str]], n_averages: int | None
 ) -> NoiseLevel:
     """The noise level the measurement states: its std column, or its coherence with the
-    number of averages, through :func:`app.engine.noise.estimate_noise` (the one
+    number of averages, through :func:`app.engine.identification.noise.estimate_noise` (the one
     implementation identification and diagnosis share; the coherence route is the H1
     random error of Bendat and Piersol, Random Data, ch. 9)."""
     parts = []
@@ -489,7 +489,7 @@ def _level_views(sh: Shared) -> list[tuple[FrequencyData, list[tuple[int, int]]]
 def error_figures(sh: Shared, G: ComplexArray) -> dict[str, Any]:
     """NRMSE, fit %, dB and phase errors of response ``G`` against the measurement.
 
-    Computed by :func:`app.engine.fitmetrics.fit_metrics` per excitation level
+    Computed by :func:`app.engine.identification.fitmetrics.fit_metrics` per excitation level
     (``nrmse = sqrt(sum |G_meas - G|^2 / sum |G_meas|^2)`` over the shared channels and
     band, ``db_rms`` the rms of ``20 log10(|G| / |G_meas|)``, ``phase_rms_deg`` the rms
     of the wrapped phase of ``G / G_meas``) and pooled exactly over the levels (sums of

@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.optimize
 
-from app.engine.errors import InfeasibleError
+from app.engine.core.errors import InfeasibleError
 from app.engine.synthesis import lmi
 from app.engine.synthesis.plant import GeneralizedPlant
 from app.engine.synthesis.scaling import Scaling
@@ -44,7 +44,7 @@ EFFORT_MARGIN = 2e-3
 
 
 def _grid(poles: npt.NDArray[np.complex128]) -> FloatArray:
-    from app.engine.stability import omega_grid
+    from app.engine.stability.bmax import omega_grid
 
     return omega_grid(poles, per_mode=41, per_decade=30)
 

@@ -126,7 +126,7 @@ def published_comparison_markdown(effort_bounds: tuple[float, ...] = (1.0, 1.5))
     import json
     from importlib import resources
 
-    from app.engine.statespace import StateSpace
+    from app.engine.core.statespace import StateSpace
     from app.engine.synthesis.design import synthesize
     from app.engine.synthesis.plant import from_model
 

@@ -33,7 +33,12 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from app.engine.errors import EngineError, InfeasibleError, InvalidParameterError, NotConvergedError
+from app.engine.core.errors import (
+    EngineError,
+    InfeasibleError,
+    InvalidParameterError,
+    NotConvergedError,
+)
 from app.engine.synthesis import lmi
 from app.engine.synthesis.plant import (
     Channel,
@@ -752,14 +757,14 @@ def _region_value(poles: npt.NDArray[np.complex128], name: str) -> float:
 def cutting_metrics(plant: GeneralizedPlant, ctrl: Controller, Acl: FloatArray | None = None) -> dict[str, Any]:
     """b_max, tool-mode damping and peak control per cutting force of the closed loop.
 
-    * ``b_max``: :func:`app.engine.stability.b_max` of the closed-loop cutting channel
+    * ``b_max``: :func:`app.engine.stability.bmax.b_max` of the closed-loop cutting channel
       (inf when Re g is never negative);
     * ``tool_mode_zeta``: damping ratio of the closed-loop mode that dominates the
       cutting channel (largest peak modal contribution |r_k| / |Re p_k|);
     * ``peak_control_per_cutting_force``: ||T_{u, w_cut}||_inf.
     """
-    from app.engine.stability import NoStabilityLimitError, b_max
-    from app.engine.statespace import StateSpace
+    from app.engine.core.statespace import StateSpace
+    from app.engine.stability.bmax import NoStabilityLimitError, b_max
 
     assert plant.cutting is not None
     cut = closed_loop(plant, ctrl, plant.cutting)

@@ -37,7 +37,7 @@ import cvxpy as cp
 import numpy as np
 import numpy.typing as npt
 
-from app.engine.errors import InfeasibleError, InvalidParameterError, NotConvergedError
+from app.engine.core.errors import InfeasibleError, InvalidParameterError, NotConvergedError
 from app.engine.synthesis.plant import Channel, GeneralizedPlant
 
 FloatArray = npt.NDArray[np.float64]

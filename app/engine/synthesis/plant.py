@@ -29,14 +29,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from app.engine.errors import (
+from app.engine.core.errors import (
     DimensionMismatchError,
     EngineError,
     InvalidParameterError,
     NonFiniteError,
     UnknownChannelError,
 )
-from app.engine.statespace import StateSpace
+from app.engine.core.statespace import StateSpace
 
 FloatArray = npt.NDArray[np.float64]
 

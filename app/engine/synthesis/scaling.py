@@ -29,7 +29,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from app.engine.errors import InvalidParameterError
+from app.engine.core.errors import InvalidParameterError
 from app.engine.synthesis.plant import MATRIX_NAMES, MAX_ENTRY, Channel, GeneralizedPlant
 
 FloatArray = npt.NDArray[np.float64]

@@ -10,7 +10,7 @@ plant and the reconstructed controller, and its properties are computed afresh.
   the norm, and the norm must be attained at the frequency found);
 * H2 norm: trace(C W C^T) with W the controllability Gramian from a Lyapunov
   equation (Zhou, Doyle and Glover 1996, lemma 4.4);
-* b_max: :func:`app.engine.stability.b_max` (the chatter-stability engine).
+* b_max: :func:`app.engine.stability.bmax.b_max` (the chatter-stability engine).
 
 References
 ----------
@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
-from app.engine.errors import NotConvergedError
+from app.engine.core.errors import NotConvergedError
 from app.engine.synthesis.plant import Channel, GeneralizedPlant
 
 FloatArray = npt.NDArray[np.float64]
@@ -112,11 +112,11 @@ def closed_loop(plant: GeneralizedPlant, K: Controller, ch: Channel | None = Non
 def sigma_max(L: LoopChannel, omega_rad_s: npt.ArrayLike) -> FloatArray:
     """Largest singular value of C (j omega I - A)^-1 B + D at each frequency.
 
-    Vectorised over frequency through :func:`app.engine.frequency.evaluator` (modal
+    Vectorised over frequency through :func:`app.engine.core.frequency.evaluator` (modal
     form when well conditioned and spot-checked, else complex Schur).
     """
-    from app.engine.frequency import evaluator
-    from app.engine.statespace import StateSpace
+    from app.engine.core.frequency import evaluator
+    from app.engine.core.statespace import StateSpace
 
     w = np.atleast_1d(np.asarray(omega_rad_s, dtype=np.float64))
     if L.A.shape[0] == 0:

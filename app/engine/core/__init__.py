@@ -1,0 +1,1 @@
+"""The core: state-space models, frequency responses, frequency data and the engine's errors."""

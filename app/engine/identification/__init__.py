@@ -1,0 +1,1 @@
+"""Identification from measured frequency responses: the fit, its metrics, noise estimates, comparison."""

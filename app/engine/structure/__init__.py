@@ -1,0 +1,1 @@
+"""Structure: beam finite elements, the rig under PD control, modal form and reduction, calibration."""
