@@ -1,0 +1,92 @@
+"""Lobe-diagram behaviours pinned against numbers computed here (issue 18): the spindle speed
+of every lobe point from its chatter frequency and phase, the depth with a cutting
+coefficient, the default speed range, and that no lobe is skipped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.engine.core.statespace import StateSpace
+from app.engine.stability.bmax import b_max
+from app.engine.stability.lobes import turning_lobes
+
+M, WN, ZETA = 0.8, 700.0, 0.03
+
+
+def g_mode(omega: np.ndarray) -> np.ndarray:
+    s = 1j * omega
+    return 1.0 / (M * (s**2 + 2 * ZETA * WN * s + WN**2))
+
+
+def sys_mode() -> StateSpace:
+    return StateSpace.from_arrays([[0.0, 1.0], [-WN**2, -2 * ZETA * WN]], [[0.0], [1.0 / M]], [[1.0, 0.0]],
+                                  inputs=["w"], outputs=["y_t"], units={"length": "m", "force": "N"})
+
+
+@pytest.mark.parametrize("teeth", [1, 3])
+def test_every_lobe_point_sits_at_its_phase_condition_speed(teeth: int) -> None:
+    kf = 2.5e6
+    diagram = turning_lobes(sys_mode(), cutting_coefficient=kf, teeth=teeth, spindle_speed_rpm=(500.0, 40000.0))
+    assert diagram.lobes
+    for lobe in diagram.lobes:
+        w = np.asarray(lobe.chatter_frequency_rad_s)
+        g = g_mode(w)
+        # epsilon = 3 pi + 2 atan2(Im G, Re G), reduced to [0, 2 pi)
+        eps = np.mod(3 * np.pi + 2 * np.arctan2(g.imag, g.real), 2 * np.pi)
+        speed = 60.0 * w / (teeth * (2 * np.pi * lobe.k + eps))
+        np.testing.assert_allclose(lobe.spindle_speed_rpm, speed, rtol=1e-9)
+        np.testing.assert_allclose(lobe.b_lim, -1.0 / (2.0 * kf * g.real), rtol=1e-9)
+        assert np.all(g.real < 0)
+
+
+def test_asymptote_with_a_cutting_coefficient_is_b_max_over_kf() -> None:
+    kf = 3.0e6
+    without = turning_lobes(sys_mode(), spindle_speed_rpm=(1000.0, 20000.0))
+    with_kf = turning_lobes(sys_mode(), cutting_coefficient=kf, spindle_speed_rpm=(1000.0, 20000.0))
+    bm = 2 * M * WN**2 * ZETA * (1 + ZETA)  # Tlusty's single-mode b_max (N/m)
+    assert without.asymptote == pytest.approx(bm, rel=1e-9)
+    assert with_kf.asymptote == pytest.approx(bm / kf, rel=1e-9)
+    assert without.b_lim_unit == "N/m" and with_kf.b_lim_unit == "m"
+    finite = np.isfinite(with_kf.envelope_b_lim)
+    np.testing.assert_allclose(np.asarray(with_kf.envelope_b_lim)[finite] * kf,
+                               np.asarray(without.envelope_b_lim)[finite], rtol=1e-9)
+
+
+def test_default_speed_range_holds_twenty_consecutive_lobes() -> None:
+    diagram = turning_lobes(sys_mode())
+    ks = [lobe.k for lobe in diagram.lobes]
+    assert ks == list(range(len(ks)))
+    assert len(ks) >= 20
+    speeds = np.asarray(diagram.envelope_speed_rpm)
+    # the range runs from the lowest speed of lobe 19 to 1.2 x the highest of lobe 0,
+    # both over chatter frequencies whose depth is below 20 x the asymptote
+    w = np.linspace(WN * 0.5, WN * 2.0, 400_001)
+    g = g_mode(w)
+    depth = -1.0 / (2.0 * g.real)
+    keep = (g.real < 0) & (depth <= 20 * b_max(sys_mode()).b_max)
+    eps = np.mod(3 * np.pi + 2 * np.arctan2(g.imag, g.real), 2 * np.pi)[keep]
+    top = np.max(60.0 * w[keep] / eps)
+    bottom = np.min(60.0 * w[keep] / (2 * np.pi * 19 + eps))
+    # the code takes the extremes over its own chatter-frequency grid (240 points a decade
+    # away from the resonance), which cannot pass the continuous extremes and lies within a
+    # grid step of them: the speed of lobe 0 grows like 1/epsilon where the depth cap cuts
+    # the branch, so a step of ~1 % in omega can move it by a few per cent
+    assert 0.97 * 1.2 * top <= speeds[-1] <= 1.2 * top * (1 + 1e-9)
+    assert bottom * (1 - 1e-9) <= speeds[0] <= 1.03 * bottom
+
+
+def test_no_lobe_in_the_range_is_skipped() -> None:
+    lo, hi = 2000.0, 9000.0
+    diagram = turning_lobes(sys_mode(), spindle_speed_rpm=(lo, hi))
+    w = np.asarray(sorted({x for lobe in diagram.lobes for x in lobe.chatter_frequency_rad_s}))
+    g = g_mode(w)
+    eps = np.mod(3 * np.pi + 2 * np.arctan2(g.imag, g.real), 2 * np.pi)
+    expected = []
+    for k in range(200):
+        n = 60.0 * w / (2 * np.pi * k + eps)
+        if np.any((n >= lo) & (n <= hi)):
+            expected.append(k)
+    assert [lobe.k for lobe in diagram.lobes] == expected
+    assert len(expected) >= 3
