@@ -10,7 +10,13 @@ import pytest
 import scipy.linalg
 
 import app.engine.core.frequency as fr
-from app.engine.core.frequency import FrequencyEvaluator, balanced, evaluator, frequency_response, response
+from app.engine.core.frequency import (
+    FrequencyEvaluator,
+    balanced,
+    evaluator,
+    frequency_response,
+    response,
+)
 from app.engine.core.statespace import StateSpace
 
 W = np.array([1.0, 50.0, 99.0, 100.0, 101.0, 400.0, 5000.0])
