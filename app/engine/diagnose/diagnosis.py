@@ -26,11 +26,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from app.engine.core.errors import EngineError, InvalidParameterError
 from app.engine.core.fdata import FrequencyData
 from app.engine.core.statespace import StateSpace, natural_frequency_damping, sort_poles
+from app.engine.core.threads import blas_threads
 from app.engine.diagnose.augment import DEFAULT_PADE_ORDER, AugmentedModel, augment
 from app.engine.diagnose.base import KINDS, public_confidence, response_of
 from app.engine.diagnose.modes import modal_data
@@ -204,7 +204,7 @@ def diagnose(
     # Every least-squares step factorises a tall, thin Jacobian (thousands x a few):
     # multithreaded BLAS only adds contention there (measured 60x slower on a loaded
     # 2-core machine), so the diagnosis runs its linear algebra on one thread.
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_threads():
         return _diagnose(model, measurements, allowed, n_max, rig, n_averages, pade_order, alpha,
                          b_max_output, b_max_input, rig_parameters)
 

@@ -58,7 +58,6 @@ from typing import Any, Literal
 import numpy as np
 import scipy.optimize
 import scipy.special
-from threadpoolctl import threadpool_limits
 
 from app.engine.core.errors import InvalidParameterError, NotConvergedError
 from app.engine.core.fdata import FrequencyData
@@ -69,6 +68,7 @@ from app.engine.core.statespace import (
     StateSpace,
     natural_frequency_damping,
 )
+from app.engine.core.threads import blas_threads
 from app.engine.identification.fitmetrics import (
     FitMetrics,
     finite_or_none,
@@ -1022,7 +1022,7 @@ def identify(
     """
     # The matrices here are small (thousands x tens): a multi-threaded BLAS only adds
     # contention, measured 50x slower on this shared 2-core machine under load.
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_threads():
         return _identify(
             fd, order, outputs, inputs, omega_min_rad_s, omega_max_rad_s, weighting, state_form,
             velocity_outputs, relative_degree, max_order, criterion, n_averages,

@@ -31,10 +31,10 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 import scipy.optimize
-from threadpoolctl import threadpool_limits
 
 from app.engine.core.errors import InvalidParameterError, NotConvergedError, UnstableModelError
 from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
+from app.engine.core.threads import blas_threads
 from app.engine.stability.bmax import force_per_length_unit, omega_grid
 from app.engine.stability.rootlocus import (
     RankOneLoop,
@@ -284,7 +284,7 @@ def pd_optimum(
         loop is unstable somewhere on the grid (b_max undefined there).
     """
     # many small products: one BLAS thread is several times faster than two here
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_threads():
         return _pd_optimum(rig, kd_min, kd_max, points, output, input)
 
 

@@ -48,10 +48,10 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 import scipy.optimize
-from threadpoolctl import threadpool_limits
 
 from app.engine.core.errors import InvalidParameterError, NonFiniteError, NotConvergedError
 from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
+from app.engine.core.threads import blas_threads
 
 #: Required agreement of returned poles with a direct eig of A(K), relative to |p|.
 DIRECT_CHECK_RTOL = 1e-9
@@ -598,7 +598,7 @@ def affine_root_locus(
     # the sweep is many small matrix-vector products: BLAS threads only add overhead
     # (8x slower on this 2-core machine with two threads)
     # overflow or 0/0 in a trial step only marks the step as failed (finiteness checks)
-    with threadpool_limits(limits=1, user_api="blas"), np.errstate(all="ignore"):
+    with blas_threads(), np.errstate(all="ignore"):
         gg, poles, inserted = _sweep(tracker, g, max_depth=7 if refine else 0)
     worst, ratio, n_checked = _direct_check(tracker, gg, poles, check_gains)
     if ratio > 1.0:
@@ -684,7 +684,7 @@ def model_root_locus(
     _check_finite_loop(A, b, c, max(abs(kappa(float(gains[0]))), abs(kappa(float(gains[-1])))), "gain_max")
     loop = RankOneLoop.build(A, b, c)
     tracker = _Tracker(loop, kappa, radius_rad_s)
-    with threadpool_limits(limits=1, user_api="blas"), np.errstate(all="ignore"):
+    with blas_threads(), np.errstate(all="ignore"):
         gg, poles, inserted = _sweep(tracker, gains)
     worst, ratio, n_checked = _direct_check(tracker, gg, poles, check_gains)
     if ratio > 1.0:
