@@ -1,4 +1,8 @@
-# Sourced by serve.sh and test.sh: make .venv with Python >= 3.11 if it is missing.
+# Sourced by serve.sh, test.sh and lock.sh: make .venv with Python >= 3.11 if it is missing
+# and install the locked dependency set into it (requirements/<set>.txt, hashes required),
+# skipping the install when .venv already holds exactly that lock.
+VENV="${HILSTAB_VENV:-.venv}"
+
 find_python() {
     for candidate in "${PYTHON:-}" python3.11 python3.12 python3.13 python3; do
         [ -n "$candidate" ] || continue
@@ -13,11 +17,44 @@ find_python() {
 }
 
 ensure_venv() {
-    if [ ! -x .venv/bin/python ]; then
+    if [ ! -x "$VENV/bin/python" ]; then
         local py
         py="$(find_python)"
-        echo "creating .venv with $py" >&2
-        "$py" -m venv .venv
-        .venv/bin/python -m pip install --quiet --upgrade pip
+        echo "creating $VENV with $py" >&2
+        "$py" -m venv "$VENV"
+    fi
+    if ! "$VENV/bin/python" -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 11) else 1)'; then
+        echo "note: the lock is made for Python 3.11; $VENV has $("$VENV/bin/python" -V 2>&1)" >&2
+    fi
+}
+
+# check_lock: fail (exit 1, with the reason) when requirements/*.txt do not match pyproject.toml
+check_lock() {
+    "$VENV/bin/python" scripts/lockfile.py check
+}
+
+# the stamp of one lock: its content and pyproject.toml (entry points, package data of -e .)
+lock_stamp() {
+    cat "requirements/$1.txt" pyproject.toml | sha256sum | cut -d' ' -f1
+}
+
+# install_locked runtime|dev: pip install --require-hashes the lock, then hilstab itself
+# (editable, no dependencies, with the locked setuptools); a stamp in the venv records what
+# was installed, so a second run with the same lock and pyproject.toml installs nothing.
+install_locked() {
+    local set="$1" stamp="$VENV/.hilstab-lock-$1" want
+    want="$(lock_stamp "$set")"
+    if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+        return 0
+    fi
+    echo "installing requirements/$set.txt into $VENV (hashes checked)" >&2
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
+        --require-hashes -r "requirements/$set.txt"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
+        --no-deps --no-build-isolation -e .
+    echo "$want" > "$stamp"
+    if [ "$set" = dev ]; then
+        # dev.txt pins every runtime package at the runtime version (lockfile.py checks it)
+        lock_stamp runtime > "$VENV/.hilstab-lock-runtime"
     fi
 }

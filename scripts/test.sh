@@ -1,21 +1,40 @@
 #!/usr/bin/env bash
-# Set up and run every check: ruff, mypy on the engine, the engine import rule, the tests
-# (API tests on SQLite and on PostgreSQL at 127.0.0.1:5432; with CI=true PostgreSQL must be
-# reachable). Extra arguments go to pytest, e.g. `bash scripts/test.sh tests/api -x`.
+# Set up and run every check: the lock matches pyproject.toml, ruff, mypy on the engine, the
+# engine import rule, the tests (API tests on SQLite and on PostgreSQL at 127.0.0.1:5432;
+# with CI=true PostgreSQL must be reachable). Installs requirements/dev.txt (hashes checked)
+# into .venv when .venv does not already hold it, and Debian's chromium for the browser
+# tests when /usr/bin/chromium is missing. Extra arguments go to pytest, e.g.
+# `bash scripts/test.sh tests/api -x`.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 source scripts/_venv.sh
 ensure_venv
-.venv/bin/python -m pip install --quiet -e '.[dev]'
+echo "== lock (requirements/*.txt match pyproject.toml)" >&2
+check_lock
+install_locked dev
+
+if [ ! -x /usr/bin/chromium ]; then
+    if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+        echo "== installing Debian's chromium (the browser tests drive it)" >&2
+        export DEBIAN_FRONTEND=noninteractive
+        apt-get update -qq
+        apt-get install -y -qq chromium >/dev/null
+    else
+        echo "test.sh: /usr/bin/chromium is missing and the browser tests need it;" \
+            "install it as root: apt-get install -y chromium" >&2
+        if [ "${CI:-}" = true ]; then exit 1; fi
+    fi
+fi
+
 echo "== ruff" >&2
-.venv/bin/ruff check .
+"$VENV/bin/ruff" check .
 echo "== mypy app/engine" >&2
-.venv/bin/mypy app/engine
+"$VENV/bin/mypy" app/engine
 echo "== import-linter (the engine imports no web, database or settings code)" >&2
-.venv/bin/lint-imports
+"$VENV/bin/lint-imports"
 echo "== pytest" >&2
 status=0
-.venv/bin/python -m pytest -q "$@" || status=$?
+"$VENV/bin/python" -m pytest -q "$@" || status=$?
 if [ "$status" -eq 5 ]; then
     echo "test.sh: pytest collected no tests; that is a failure" >&2
     exit 1
