@@ -33,7 +33,8 @@ def test_ci_runs_exactly_the_readme_test_command() -> None:
 
 def test_the_test_command_runs_every_check_and_fails_on_no_tests() -> None:
     body = (REPO / "scripts" / "test.sh").read_text()
-    for needle in ("ruff check", "mypy app/engine", "lint-imports", "pytest", '"$status" -eq 5'):
+    for needle in ("check_lock", "install_locked dev", "ruff\" check", "mypy\" app/engine",
+                   "lint-imports", "-m pytest", '"$status" -eq 5'):
         assert needle in body, needle
 
 
