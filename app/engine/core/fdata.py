@@ -390,3 +390,18 @@ def from_dict(body: Mapping[str, Any]) -> list[FrequencyData]:
         w, tuple(keys), np.array(resp, dtype=np.complex128), stack(stds, "std"), stack(cohs, "coherence"),
         None if level is None else float(level), validate_units(body.get("units")),
     )]
+
+
+def read_measurement(
+    data: bytes, filename: str | None = None, options: Mapping[str, Any] | None = None,
+) -> list[FrequencyData]:
+    """Read a measurement file of any supported format, detected from its content.
+
+    The long CSV format above, the wide CSV, UFF dataset 58, MATLAB ``.mat`` and the
+    JSON body; ``options`` are those of :class:`app.engine.io.options.ReadOptions`
+    (``units``, ``channel_map``, ``quantity``, ``frequency_unit``, ...). See
+    :func:`app.engine.io.detect.read_measurement`.
+    """
+    from app.engine.io.detect import read_measurement as read
+
+    return read(data, filename, options)
