@@ -12,6 +12,7 @@ from app.domains.analyses import stability_service as service
 from app.domains.analyses.stability_schemas import (
     PDOptimumRead,
     PDOptimumRequest,
+    RigRootLocusRead,
     RigRootLocusRequest,
     RootLocusRead,
     RootLocusRequest,
@@ -38,7 +39,7 @@ def post_model_root_locus(model_id: ModelId, body: RootLocusRequest, session: Se
     return service.root_locus(session, model_id, body)
 
 
-@router.post("/rigs/{rig_id}/root-locus", response_model=RootLocusRead)
+@router.post("/rigs/{rig_id}/root-locus", response_model=RigRootLocusRead)
 def post_rig_root_locus(rig_id: RigId, body: RigRootLocusRequest, session: SessionDep,
                         settings: SettingsDep) -> dict[str, Any]:
     """Root locus over the PD derivative gain K_D (eqs. 5.7-5.9), tool bending branch labelled."""

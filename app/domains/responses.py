@@ -1,0 +1,47 @@
+"""Building blocks of the response bodies (the ``*Read`` schemas of every domain).
+
+Response models declare every key an answer has (``extra="forbid"``: the OpenAPI document
+says ``additionalProperties: false``, and an undeclared key is caught by
+``tests/api/test_contract.py`` rather than silently published or dropped). A few keys are
+present in some answers only (for example ``setup.measurement_id`` of milling lobes from
+a stored measurement): a model lists them in ``OMIT_WHEN_UNSET`` and they are left out of
+the JSON when the service did not give them, so the JSON an endpoint returns is exactly
+the dict its service built.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
+
+
+class ResponseModel(BaseModel):
+    """Base of the response bodies: no undeclared keys; ``OMIT_WHEN_UNSET`` keys only when given."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    #: Optional keys left out of the JSON when the service did not set them.
+    OMIT_WHEN_UNSET: ClassVar[frozenset[str]] = frozenset()
+
+    @model_serializer(mode="wrap")
+    def _omit_unset(self, handler: SerializerFunctionWrapHandler) -> Any:
+        data = handler(self)
+        if self.OMIT_WHEN_UNSET and isinstance(data, dict):
+            for key in self.OMIT_WHEN_UNSET - self.model_fields_set:
+                data.pop(key, None)
+        return data
+
+
+class ComplexValue(ResponseModel):
+    """A complex number split into its parts (a pole or zero: 1/s)."""
+
+    real: float = Field(description="Real part.")
+    imag: float = Field(description="Imaginary part.")
+
+
+class ChannelRef(ResponseModel):
+    """One (output, input) channel of a model or measurement."""
+
+    output: str = Field(description="Output name.")
+    input: str = Field(description="Input name.")
