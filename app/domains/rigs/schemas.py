@@ -12,6 +12,7 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
+from app.domains.responses import ResponseModel
 from app.domains.validation import JSONObject, Text, no_nul_anywhere
 
 #: A JSON list whose strings contain no NUL (PostgreSQL cannot store U+0000 in JSON).
@@ -48,71 +49,96 @@ class RigCreate(BaseModel):
         default=None, description="{base_parts, tool_parts, min_energy_share}: how modes are named.")
 
 
-class RigVersion(BaseModel):
-    id: int
-    version: int
+class RigVersion(ResponseModel):
+    """One stored version of a rig."""
+
+    id: int = Field(description="Rig (version) id.")
+    version: int = Field(description="1, 2, ... within the lineage.")
     created_at: datetime
 
 
-class RigSummary(BaseModel):
-    id: int
+class RigSummary(ResponseModel):
+    """A stored rig version without its document."""
+
+    id: int = Field(description="Rig (version) id.")
     lineage: str = Field(description="Shared by all versions of one rig.")
-    version: int
+    version: int = Field(description="Version within the lineage (calibration adds one).")
     name: str
     description: str
     created_at: datetime
-    n_versions: int
+    n_versions: int = Field(description="Versions stored in this lineage.")
 
 
 class RigRead(RigSummary):
-    document: dict[str, Any] = Field(description="The validated rig description (SI).")
+    """A rig version with its document and every version of the rig."""
+
+    document: dict[str, Any] = Field(description="The validated rig description (SI; the RigCreate fields, "
+                                     "defaults filled in).")
     versions: list[RigVersion] = Field(description="Every version of this rig, oldest first.")
 
 
-class RigList(BaseModel):
+class RigList(ResponseModel):
+    """One page of rigs, oldest first."""
+
     items: list[RigSummary]
-    total: int
-    limit: int
-    offset: int
+    total: int = Field(description="Number of rigs matching the filters (all pages).")
+    limit: int = Field(description="Page size.")
+    offset: int = Field(description="Rigs skipped.")
 
 
-class ModeRead(BaseModel):
+class ModeRead(ResponseModel):
+    """A mode of the built rig (closed loop, eq. 5.9)."""
+
     index: int = Field(description="1-based, by natural frequency.")
-    omega_n_rad_s: float
-    zeta: float
+    omega_n_rad_s: float = Field(description="Natural frequency, rad/s.")
+    zeta: float = Field(description="Damping ratio.")
     kind: str = Field(description="pitching, tool_bending or other (see mode_criterion).")
-    pole_real: float
-    pole_imag: float
-    base_energy_share: float
-    tool_energy_share: float
+    pole_real: float = Field(description="Real part of the pole, 1/s.")
+    pole_imag: float = Field(description="Imaginary part of the pole (> 0), rad/s.")
+    base_energy_share: float = Field(description="Share of the mode's strain energy in the base parts (0-1).")
+    tool_energy_share: float = Field(description="Share of the mode's strain energy in the tool parts (0-1).")
 
 
-class BuildRead(BaseModel):
+class BuildRead(ResponseModel):
+    """The closed-loop FE model of a rig version: sizes, natural frequencies and named modes."""
+
     model_id: int = Field(description="The stored closed-loop model (source fe, rig_id = this rig).")
-    rig_id: int
-    n_states: int
-    n_structural_states: int
-    n_controller_states: int
-    natural_frequencies_rad_s: list[float]
-    damping_ratios: list[float]
+    rig_id: int = Field(description="The rig version built.")
+    n_states: int = Field(description="States of the closed loop (structure + controllers).")
+    n_structural_states: int = Field(description="2 x the free degrees of freedom.")
+    n_controller_states: int = Field(description="One derivative-filter state per PD actuator.")
+    natural_frequencies_rad_s: list[float] = Field(description="Of the oscillatory modes, ascending, rad/s.")
+    damping_ratios: list[float] = Field(description="Damping ratio of each of those modes.")
     modes: list[ModeRead]
-    real_poles_per_s: list[float]
-    pitching_mode_index: int | None
-    tool_mode_index: int | None
-    kd_base_Ns_per_m: float | None
+    real_poles_per_s: list[float] = Field(description="Real (non-oscillatory) poles, 1/s.")
+    pitching_mode_index: int | None = Field(description="Index of the pitching mode (null when none is found).")
+    tool_mode_index: int | None = Field(description="Index of the tool bending mode (null when none is found).")
+    kd_base_Ns_per_m: float | None = Field(description="K_D of the first PD actuator, N s/m (null without one).")
     reused: bool = Field(description="True when this rig version had been built before and its model is returned.")
 
 
 class ModeShapeRead(ModeRead):
-    positions_m: list[float]
+    """A mode with its shape along the beam (Fig. 5.5)."""
+
+    positions_m: list[float] = Field(description="Node positions from the base, m.")
     deflection: list[float] = Field(description="Per node, scaled so that max |deflection| = 1.")
-    slope_per_m: list[float]
+    slope_per_m: list[float] = Field(description="Rotation per node in the same scaling, 1/m.")
 
 
-class ModesRead(BaseModel):
+class ModeCriterionRead(ResponseModel):
+    """How modes are named from their strain-energy shares."""
+
+    base_parts: list[str] = Field(description="Segment parts counted as the base.")
+    tool_parts: list[str] = Field(description="Segment parts counted as the tool.")
+    min_energy_share: float = Field(description="Share above which a mode is named for the part.")
+
+
+class ModesRead(ResponseModel):
+    """The first modes of a built rig with their shapes."""
+
     rig_id: int
-    count: int
-    mode_criterion: dict[str, Any]
+    count: int = Field(description="Modes returned (at most the modes the model has).")
+    mode_criterion: ModeCriterionRead
     modes: list[ModeShapeRead]
 
 
@@ -129,23 +155,72 @@ class CalibrateRequest(BaseModel):
     max_evaluations: int = Field(default=200, ge=1, le=2000, description="Most model builds.")
 
 
-class CalibrateRead(BaseModel):
+class FittedParameterRead(ResponseModel):
+    """A fitted rig parameter."""
+
+    path: str = Field(description='JSON path in the rig document, e.g. "materials.al.E_Pa".')
+    initial: float = Field(description="Value before the fit, in the parameter's SI unit.")
+    value: float = Field(description="Fitted value, same unit.")
+    lower: float = Field(description="Lower bound, same unit.")
+    upper: float = Field(description="Upper bound, same unit.")
+    at_bound: bool = Field(description="The fitted value sits on a bound.")
+    sensitivities: dict[str, float] = Field(
+        description="Normalised sensitivity d log(target) / d log(parameter), keyed by target label.")
+
+
+class TargetPosition(ResponseModel):
+    """Where a mode-shape target is: a node number or a distance from the base."""
+
+    OMIT_WHEN_UNSET = frozenset({"node", "distance_m"})
+
+    node: int | None = Field(default=None, description="Node number (0 at the base).")
+    distance_m: float | None = Field(default=None, description="Distance from the base, m.")
+
+
+class TargetResidualRead(ResponseModel):
+    """One target and the calibrated model's value."""
+
+    OMIT_WHEN_UNSET = frozenset({"position"})
+
+    kind: str = Field(description="natural_frequency (rad/s), damping_ratio or mode_shape.")
+    mode: int = Field(description="Mode number in this rig version.")
+    target: float = Field(description="Target value (rad/s for frequencies).")
+    model: float = Field(description="The calibrated model's value.")
+    residual: float = Field(description="model - target.")
+    relative: float = Field(description="Weighted relative residual.")
+    label: str = Field(description='e.g. "mode 1 natural_frequency".')
+    position: TargetPosition | None = Field(default=None, description="mode_shape targets only.")
+
+
+class MatchedMode(ResponseModel):
+    """Which model mode a target mode was matched to (by MAC)."""
+
+    target_mode: int
+    model_mode: int
+    mac: float = Field(description="Modal assurance criterion (0-1).")
+
+
+class CalibrateRead(ResponseModel):
+    """The calibrated rig, stored as a new version, and the fit."""
+
     rig: RigRead = Field(description="The new version, stored; the calibrated one is kept.")
-    previous_rig_id: int
-    parameters: list[dict[str, Any]]
-    residuals: list[dict[str, Any]]
-    matched_modes: list[dict[str, Any]]
-    cost: float
-    n_evaluations: int
+    previous_rig_id: int = Field(description="The version calibrated.")
+    parameters: list[FittedParameterRead]
+    residuals: list[TargetResidualRead]
+    matched_modes: list[MatchedMode]
+    cost: float = Field(description="Final least-squares cost.")
+    n_evaluations: int = Field(description="Model builds used.")
     converged: bool
-    message: str
+    message: str = Field(description="The optimiser's stopping message.")
 
 
-class PresetRead(BaseModel):
+class PresetRead(ResponseModel):
+    """A shipped rig preset."""
+
     name: str
     description: str
-    document: dict[str, Any]
+    document: dict[str, Any] = Field(description="The rig description (SI), as POST /rigs accepts it.")
 
 
-class PresetList(BaseModel):
+class PresetList(ResponseModel):
     items: list[PresetRead]
