@@ -7,6 +7,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.domains.responses import ResponseModel
 from app.domains.validation import MAX_ID, JSONObject, Name, Text
 
 
@@ -49,36 +50,43 @@ class MeasurementCreate(BaseModel):
     meta: JSONObject = Field(default_factory=dict)
 
 
-class MeasurementSummary(BaseModel):
-    id: int
+class MeasurementSummary(ResponseModel):
+    """A stored measurement without its data."""
+
+    id: int = Field(description="Measurement id.")
     name: str
-    outputs: list[str]
-    inputs: list[str]
+    outputs: list[str] = Field(description="Measured outputs.")
+    inputs: list[str] = Field(description="Excited inputs.")
     points: int = Field(description="Frequency points of the (first) grid.")
-    omega_min_rad_s: float
-    omega_max_rad_s: float
-    n_levels: int
-    excitation_levels: list[float | None]
-    units: dict[str, str]
+    omega_min_rad_s: float = Field(description="Lowest frequency, rad/s.")
+    omega_max_rad_s: float = Field(description="Highest frequency, rad/s.")
+    n_levels: int = Field(description="Number of excitation levels (grids).")
+    excitation_levels: list[float | None] = Field(description="The level of each grid (null: not given).")
+    units: dict[str, str] = Field(description='{"length", "force", "time"} of the data (SI when not given).')
     description: str
-    rig_id: int | None
+    rig_id: int | None = Field(description="The rig it was measured on.")
     created_at: datetime
 
 
-class ChannelOut(BaseModel):
+class ChannelOut(ResponseModel):
+    """One measured (output, input) channel, in the measurement's units."""
+
     output: str
     input: str
-    real: list[float]
-    imag: list[float]
-    magnitude: list[float]
-    phase_deg: list[float]
-    std: list[float] | None = None
-    coherence: list[float] | None = None
+    real: list[float] = Field(description="Re G at each frequency.")
+    imag: list[float] = Field(description="Im G at each frequency.")
+    magnitude: list[float] = Field(description="|G| at each frequency.")
+    phase_deg: list[float] = Field(description="Phase, degrees.")
+    std: list[float] | None = Field(default=None, description="Standard deviation of the complex estimate "
+                                    "(null when not measured).")
+    coherence: list[float] | None = Field(default=None, description="In [0, 1] (null when not measured).")
 
 
-class LevelOut(BaseModel):
+class LevelOut(ResponseModel):
+    """The data of one excitation level."""
+
     excitation_level: float | None
-    omega_rad_s: list[float]
+    omega_rad_s: list[float] = Field(description="Strictly increasing, rad/s.")
     channels: list[ChannelOut]
 
 
@@ -86,14 +94,16 @@ class MeasurementDetail(MeasurementSummary):
     """The data in the frequency-response channel shape (the first level at the top;
     every level in ``levels`` when there are several)."""
 
-    omega_rad_s: list[float]
+    omega_rad_s: list[float] = Field(description="The first level's grid, rad/s.")
     channels: list[ChannelOut]
-    levels: list[LevelOut] | None = None
-    meta: dict[str, Any]
+    levels: list[LevelOut] | None = Field(default=None, description="Every level (null with a single one).")
+    meta: dict[str, Any] = Field(description="Free JSON metadata.")
 
 
-class MeasurementList(BaseModel):
+class MeasurementList(ResponseModel):
+    """One page of measurements, oldest first."""
+
     items: list[MeasurementSummary]
-    total: int
-    limit: int
-    offset: int
+    total: int = Field(description="Number of measurements matching the filters (all pages).")
+    limit: int = Field(description="Page size.")
+    offset: int = Field(description="Measurements skipped.")

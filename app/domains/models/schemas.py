@@ -7,6 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.domains.responses import ResponseModel
 from app.domains.validation import JSONObject, Name, Text
 
 Matrix = list[list[float]]
@@ -39,51 +40,57 @@ class ModelCreate(BaseModel):
         return self
 
 
-class ModelSummary(BaseModel):
+class ModelSummary(ResponseModel):
     """A stored model without its matrices."""
 
-    id: int
+    id: int = Field(description="Model id.")
     name: str
     n_states: int
     n_inputs: int
     n_outputs: int
-    inputs: list[str]
-    outputs: list[str]
-    states: list[str] | None
-    units: dict[str, str]
-    source: str
-    parent_id: int | None
-    rig_id: int | None
-    measurement_id: int | None
+    inputs: list[str] = Field(description="Input names, in column order of B and D.")
+    outputs: list[str] = Field(description="Output names, in row order of C and D.")
+    states: list[str] | None = Field(description="State names (null when not given).")
+    units: dict[str, str] = Field(description=UNITS_DOC)
+    source: str = Field(description="user, seed, fe, reduced, identified, augmented, ...")
+    parent_id: int | None = Field(description="The model it was derived from.")
+    rig_id: int | None = Field(description="The rig version it was built from or belongs to.")
+    measurement_id: int | None = Field(description="The measurement it was identified or diagnosed from.")
     description: str
     created_at: datetime
 
 
 class ModelDetail(ModelSummary):
-    """A stored model with its matrices (bit-exact float64 round trip)."""
+    """A stored model with its matrices (bit-exact float64 round trip), in the model's units."""
 
-    A: Matrix
-    B: Matrix
-    C: Matrix
-    D: Matrix
-    meta: dict[str, Any]
+    A: Matrix = Field(description="n x n state matrix, list of rows.")
+    B: Matrix = Field(description="n x m input matrix.")
+    C: Matrix = Field(description="p x n output matrix.")
+    D: Matrix = Field(description="p x m feedthrough.")
+    meta: dict[str, Any] = Field(description="Free JSON metadata (provenance details of derived models).")
 
 
-class ModelList(BaseModel):
+class ModelList(ResponseModel):
+    """One page of models, oldest first."""
+
     items: list[ModelSummary]
     total: int = Field(description="Number of models matching the filters (all pages).")
-    limit: int
-    offset: int
+    limit: int = Field(description="Page size.")
+    offset: int = Field(description="Models skipped.")
 
 
-class Pole(BaseModel):
-    real: float
-    imag: float
+class Pole(ResponseModel):
+    """A pole with its natural frequency and damping."""
+
+    real: float = Field(description="Real part, 1/s.")
+    imag: float = Field(description="Imaginary part, rad/s.")
     omega_n_rad_s: float = Field(description="Natural frequency |p|, rad/s.")
     zeta: float = Field(description="Damping ratio -Re(p)/|p|.")
 
 
-class PolesRead(BaseModel):
+class PolesRead(ResponseModel):
+    """Every pole of a model."""
+
     model_id: int
     n_states: int
     stable: bool = Field(description="Every pole has a negative real part.")
@@ -104,29 +111,37 @@ class FrequencyResponseRequest(BaseModel):
     inputs: list[Text] | None = Field(default=None, description="Input names to keep (all when omitted).")
 
 
-class Channel(BaseModel):
+class FrequencyResponseChannel(ResponseModel):
+    """G(j omega) of one (output, input) channel, in the model's units (output unit per input unit)."""
+
     output: str
     input: str
-    real: list[float]
-    imag: list[float]
-    magnitude: list[float]
-    phase_deg: list[float] = Field(description="Wrapped to (-180, 180].")
+    real: list[float] = Field(description="Re G at each frequency.")
+    imag: list[float] = Field(description="Im G at each frequency.")
+    magnitude: list[float] = Field(description="|G| at each frequency.")
+    phase_deg: list[float] = Field(description="Phase in degrees, wrapped to (-180, 180].")
 
 
-class FrequencyResponseRead(BaseModel):
+class FrequencyResponseRead(ResponseModel):
+    """The frequency response of a model on the requested grid."""
+
     model_id: int
-    omega_rad_s: list[float]
+    omega_rad_s: list[float] = Field(description="The frequencies, rad/s.")
     method: str = Field(description="'modal' or 'schur': the decomposition used.")
-    channels: list[Channel]
+    channels: list[FrequencyResponseChannel]
 
 
-class Link(BaseModel):
+class Link(ResponseModel):
+    """A provenance link to another stored object."""
+
     kind: str = Field(description="model, rig, measurement, controller or analysis")
     id: int
     relation: str = Field(description="e.g. derived_from, reduced_from, identified_from, calibrated_from")
 
 
-class ProvenanceRead(BaseModel):
+class ProvenanceRead(ResponseModel):
+    """Where a model came from and what was derived from it."""
+
     model_id: int
     parents: list[Link] = Field(description="What this model was derived from.")
     children: list[Link] = Field(description="What was derived from this model.")
