@@ -6,6 +6,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.domains.responses import ResponseModel
+
 Method = Literal["hinf", "h2", "lqr", "mixed", "bmax"]
 Solver = Literal["clarabel", "scs"]
 
@@ -47,39 +49,142 @@ class PlantSynthesizeRequest(SynthesizeOptions):
         'outputs); optional names "w", "u", "z", "y" and "cutting": {"w": i, "z": j} for bmax.')
 
 
-class SynthesisRead(BaseModel):
+Matrix = list[list[float]]
+
+
+class ControllerMatrices(ResponseModel):
+    """The controller, u = K y (static) or xk' = A xk + B y, u = C xk + D y (dynamic), in the model's units
+    and seconds; ``inputs`` are the measurements y, ``outputs`` the control inputs u."""
+
+    OMIT_WHEN_UNSET = frozenset({"K", "A", "B", "C", "D"})
+
+    K: Matrix | None = Field(default=None, description="Static gain (n_u x n_y); state feedback only.")
+    A: Matrix | None = Field(default=None, description="Controller state matrix (output feedback only).")
+    B: Matrix | None = Field(default=None, description="Controller input matrix (output feedback only).")
+    C: Matrix | None = Field(default=None, description="Controller output matrix (output feedback only).")
+    D: Matrix | None = Field(default=None, description="Controller feedthrough (output feedback only).")
+    inputs: list[str] = Field(description="Measurement names y (the controller's inputs).")
+    outputs: list[str] = Field(description="Control input names u (the controller's outputs).")
+
+
+class SynthesisCheck(ResponseModel):
+    """One verified quantity: what was certified and what the closed loop achieves."""
+
+    name: str = Field(description="stability, the objective (hinf, h2, bmax, ...) or a constraint name.")
+    bound: float | None = Field(description="The certified bound (null for stability).")
+    achieved: float | None = Field(description="The closed loop's value (stability: the largest Re p, 1/s).")
+    ok: bool
+    note: str = Field(description="Why a check failed (empty when it holds).")
+
+
+class SynthesisMetrics(ResponseModel):
+    """Closed-loop figures, computed independently of the LMIs (null where infinite or undefined)."""
+
+    OMIT_WHEN_UNSET = frozenset({
+        "hinf", "hinf_peak_frequency_rad_s", "h2", "control_hinf", "b_max", "chatter_frequency_rad_s", "b_max_unit",
+        "b_max_note", "tool_mode_zeta", "tool_mode_frequency_rad_s", "peak_control_per_cutting_force",
+    })
+
+    hinf: float | None = Field(default=None, description="||T_zw||_inf.")
+    hinf_peak_frequency_rad_s: float | None = Field(default=None, description="Frequency of the H-infinity peak, rad/s.")
+    h2: float | None = Field(default=None, description="||T_zw||_2.")
+    control_hinf: float | None = Field(default=None, description="||T_uw||_inf (control per disturbance).")
+    b_max: float | None = Field(default=None, description="b_max of the closed-loop cutting channel, b_max_unit "
+                                "(null: no stability limit, see b_max_note).")
+    chatter_frequency_rad_s: float | None = Field(default=None, description="With b_max, rad/s.")
+    b_max_unit: str | None = Field(default=None, description='Force per length of the model, e.g. "N/mm".')
+    b_max_note: str | None = Field(default=None, description="Why b_max is null.")
+    tool_mode_zeta: float | None = Field(default=None, description="Damping of the mode dominating the cutting channel.")
+    tool_mode_frequency_rad_s: float | None = Field(default=None, description="Its natural frequency, rad/s.")
+    peak_control_per_cutting_force: float | None = Field(default=None, description="||T_u,w_cut||_inf (N per N).")
+
+
+class ComparisonRow(ResponseModel):
+    """A design in the comparison table (base PD, optimal-damping PD, this design)."""
+
+    OMIT_WHEN_UNSET = frozenset({"note", "dK_D"})
+
+    design: str = Field(description='"base PD", "optimal-damping PD" or the method.')
+    b_max: float | None = Field(description="b_max of the cutting channel, the model's force per length.")
+    tool_mode_zeta: float | None
+    tool_mode_frequency_rad_s: float | None = Field(description="rad/s.")
+    peak_control_per_cutting_force: float | None
+    hinf: float | None = Field(description="||T_zw||_inf.")
+    h2: float | None = Field(description="||T_zw||_2.")
+    note: str | None = Field(default=None, description="What the row is.")
+    dK_D: float | None = Field(default=None, description="Added derivative gain of the optimal-damping PD, the "
+                               "model's force per velocity.")
+
+
+class SynthesisConstraintsRead(ResponseModel):
+    """The constraints the design met (defaults filled in)."""
+
+    min_damping: float | None
+    min_decay_rate: float | None = Field(description="1/s.")
+    max_natural_frequency_rad_s: float | None
+    max_control_gain: float | None
+    max_control_hinf: float | None
+    max_hinf: float | None
+
+
+class LqrCheck(ResponseModel):
+    """The LMI state-feedback gain against the Riccati solution (lqr only)."""
+
+    K_riccati: Matrix
+    K_lmi: Matrix
+    relative_difference: float | None
+    convention: str = Field(description='"u = K x".')
+
+
+class BmaxDesignNote(ResponseModel):
+    """How a bmax design was found (bmax only)."""
+
+    lmi_optimum_b: float | None = Field(description="b of the LMI start.")
+    starts: int = Field(description="Starting gains refined.")
+    note: str
+
+
+class SynthesisRead(ResponseModel):
     """A verified design, stored as a controller."""
 
-    model_config = ConfigDict(extra="allow")
+    OMIT_WHEN_UNSET = frozenset({"lqr", "bmax"})
 
-    controller_id: int
-    model_id: int | None
-    method: str
+    controller_id: int = Field(description="The stored controller (GET /api/v1/controllers/{id}).")
+    model_id: int | None = Field(description="The model designed for (null for a generalised plant).")
+    method: str = Field(description="hinf, h2, lqr, mixed or bmax.")
     structure: str = Field(description="state_feedback (static gain K on the measurements) or output_feedback.")
-    controller: dict[str, Any] = Field(description='{"K"} or {"A", "B", "C", "D"}, with input/output names.')
+    controller: ControllerMatrices
     optimum: float | None = Field(description="The LMI optimum (before back-off), original units.")
     bound: float | None = Field(description="The certified bound (gamma, H2 norm, or b_max guaranteed).")
     achieved: float | None = Field(description="The objective for the closed loop, computed independently.")
-    verified: bool
-    reason: str
+    verified: bool = Field(description="Every check holds.")
+    reason: str = Field(description="Why verification failed (empty when verified).")
     solver: str
     solver_status: str
-    checks: list[dict[str, Any]]
-    closed_loop_poles: list[list[float]] = Field(description="[real, imag] of every closed-loop pole.")
-    metrics: dict[str, Any] = Field(description="b_max, tool_mode_zeta, peak_control_per_cutting_force, hinf, h2, ...")
-    comparison: list[dict[str, Any]] = Field(description="base PD, optimal-damping PD and this design.")
-    constraints: dict[str, Any]
+    checks: list[SynthesisCheck]
+    closed_loop_poles: list[list[float]] = Field(description="[real, imag] of every closed-loop pole, 1/s.")
+    metrics: SynthesisMetrics
+    comparison: list[ComparisonRow] = Field(description="base PD, optimal-damping PD and this design (empty for a "
+                                            "generalised plant without a cutting channel).")
+    constraints: SynthesisConstraintsRead
+    scaling: str = Field(description="How the plant was scaled before the LMIs.")
+    timings_s: dict[str, float] = Field(description="Seconds per stage (lmi, verify, riccati, total).")
+    lqr: LqrCheck | None = Field(default=None, description="lqr only.")
+    bmax: BmaxDesignNote | None = Field(default=None, description="bmax only.")
 
 
-class ControllerRead(BaseModel):
-    id: int
+class ControllerRead(ResponseModel):
+    """A stored controller with its matrices and design report."""
+
+    id: int = Field(description="Controller id.")
     name: str
-    kind: str
+    kind: str = Field(description="static or dynamic.")
     method: str
-    model_id: int | None
-    n_states: int
-    inputs: list[str]
-    outputs: list[str]
-    controller: dict[str, Any]
-    result: dict[str, Any]
+    model_id: int | None = Field(description="The model it was designed for.")
+    n_states: int = Field(description="Controller states (0 for a static gain).")
+    inputs: list[str] = Field(description="Measurement names y.")
+    outputs: list[str] = Field(description="Control input names u.")
+    controller: ControllerMatrices
+    result: dict[str, Any] = Field(description="The design report as returned by synthesize (SynthesisRead without "
+                                   "controller_id and model_id).")
     description: str
