@@ -60,5 +60,6 @@ class UnsupportedMediaTypeError(ServiceError):
     code = "UnsupportedMediaType"
 
 
-def not_found(kind: str, id_: int) -> NotFoundError:
-    return NotFoundError(f"{kind} {id_} does not exist", field="id")
+def not_found(kind: str, id_: int, field: str = "id") -> NotFoundError:
+    """404 "<kind> <id> does not exist", naming the request ``field`` that gave the id."""
+    return NotFoundError(f"{kind} {id_} does not exist", field=field)

@@ -395,7 +395,7 @@ def test_a_name_race_the_service_cannot_see_is_409(client: TestClient, row_count
     from app.domains.models import repository
 
     assert post(client, oscillator("raced")).status_code == 201
-    monkeypatch.setattr(repository, "get_by_name", lambda session, name: None)  # the check misses it
+    monkeypatch.setattr(repository.MODELS, "get_by_name", lambda session, name: None)  # the check misses it
     before = row_counts()
     r = post(client, oscillator("raced"))
     assert r.status_code == 409 and r.json()["error"] == "Conflict"

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from sqlalchemy import func, select
-from sqlalchemy.orm import Session, load_only
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
 from app.db.tables import AnalysisResult
+from app.domains.kit.repository import Repository, equal_to
 
 SUMMARY_COLUMNS = (
     AnalysisResult.id, AnalysisResult.kind, AnalysisResult.request_hash, AnalysisResult.engine_version,
@@ -13,9 +14,8 @@ SUMMARY_COLUMNS = (
     AnalysisResult.controller_id, AnalysisResult.created_at,
 )
 
-
-def get(session: Session, analysis_id: int) -> AnalysisResult | None:
-    return session.get(AnalysisResult, analysis_id)
+#: Stored results (listings leave out the request and result payloads).
+ANALYSES: Repository[AnalysisResult] = Repository(AnalysisResult, "analysis", summary_columns=SUMMARY_COLUMNS)
 
 
 def find(session: Session, kind: str, request_hash: str) -> AnalysisResult | None:
@@ -28,22 +28,9 @@ def list_results(
     session: Session, *, kind: str | None, model_id: int | None, measurement_id: int | None,
     rig_id: int | None, controller_id: int | None, limit: int, offset: int,
 ) -> tuple[list[AnalysisResult], int]:
-    conds = []
-    for col, value in (
+    conds = equal_to(
         (AnalysisResult.kind, kind), (AnalysisResult.model_id, model_id),
         (AnalysisResult.measurement_id, measurement_id), (AnalysisResult.rig_id, rig_id),
         (AnalysisResult.controller_id, controller_id),
-    ):
-        if value is not None:
-            conds.append(col == value)
-    total = session.scalar(select(func.count()).select_from(AnalysisResult).where(*conds)) or 0
-    rows = session.scalars(
-        select(AnalysisResult).options(load_only(*SUMMARY_COLUMNS)).where(*conds)
-        .order_by(AnalysisResult.id).limit(limit).offset(offset)
-    ).all()
-    return list(rows), int(total)
-
-
-def delete(session: Session, row: AnalysisResult) -> None:
-    session.delete(row)
-    session.flush()
+    )
+    return ANALYSES.page(session, conds, limit=limit, offset=offset)

@@ -37,8 +37,9 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db.tables import AnalysisResult
 from app.domains.analyses import repository as repo
+from app.domains.analyses.repository import ANALYSES
 from app.domains.analyses.schemas import AnalysisDetail, AnalysisList, AnalysisMeta, AnalysisSummary
-from app.domains.errors import InvalidRequestError, not_found
+from app.domains.kit.pages import check_limit
 from app.engine import ENGINE_VERSION
 from app.engine.core.errors import NonFiniteError
 
@@ -177,9 +178,7 @@ def summary(row: AnalysisResult) -> AnalysisSummary:
 
 
 def get(session: Session, analysis_id: int) -> AnalysisDetail:
-    row = repo.get(session, analysis_id)
-    if row is None:
-        raise not_found("analysis", analysis_id)
+    row = ANALYSES.get_or_404(session, analysis_id)
     return AnalysisDetail(**summary(row).model_dump(), request=dict(row.request), result=dict(row.result))
 
 
@@ -187,8 +186,7 @@ def list_page(
     session: Session, settings: Settings, *, kind: str | None, model_id: int | None, measurement_id: int | None,
     rig_id: int | None, controller_id: int | None, limit: int, offset: int,
 ) -> AnalysisList:
-    if limit > settings.MAX_PAGE_SIZE:
-        raise InvalidRequestError(f"limit must be at most {settings.MAX_PAGE_SIZE}", field="limit")
+    check_limit(limit, settings)
     rows, total = repo.list_results(
         session, kind=kind, model_id=model_id, measurement_id=measurement_id, rig_id=rig_id,
         controller_id=controller_id, limit=limit, offset=offset,
@@ -197,7 +195,4 @@ def list_page(
 
 
 def delete(session: Session, analysis_id: int) -> None:
-    row = repo.get(session, analysis_id)
-    if row is None:
-        raise not_found("analysis", analysis_id)
-    repo.delete(session, row)
+    ANALYSES.delete(session, ANALYSES.get_or_404(session, analysis_id))

@@ -27,7 +27,6 @@ from app.domains.analyses.stability_schemas import (
     RootLocusRequest,
     StabilityRequest,
 )
-from app.domains.errors import NotFoundError
 from app.domains.measurements import service as meas_service
 from app.domains.models.service import get_row as get_model_row
 from app.domains.models.service import to_state_space
@@ -161,12 +160,7 @@ def pd_optimum_result(rig: RigModel, body: PDOptimumRequest) -> dict[str, Any]:
 def stability(session: Session, model_id: int, body: StabilityRequest) -> dict[str, Any]:
     row = get_model_row(session, model_id)
     meas_id = body.milling.measurement_id if body.milling is not None else None
-    meas_row = None
-    if meas_id is not None:
-        try:
-            meas_row = meas_service.get_row(session, meas_id)
-        except NotFoundError as exc:
-            raise NotFoundError(exc.detail, field="milling.measurement_id") from None
+    meas_row = None if meas_id is None else meas_service.get_row(session, meas_id, field="milling.measurement_id")
 
     def compute() -> dict[str, Any]:
         measured = None if meas_row is None else meas_service.to_frequency_data(meas_row)[0]

@@ -19,7 +19,6 @@ from sqlalchemy.orm import Session
 
 from app.domains.analyses.service import Subjects, cached_analysis
 from app.domains.diagnosis.schemas import DiagnoseRequest
-from app.domains.errors import NotFoundError
 from app.domains.measurements import service as meas_service
 from app.domains.models.service import get_row, store_model, to_state_space
 from app.domains.rigs import service as rigs_service
@@ -29,10 +28,7 @@ from app.engine.diagnose import diagnose as engine_diagnose
 def diagnose(session: Session, model_id: int, body: DiagnoseRequest) -> dict[str, Any]:
     """Run the diagnosis of model ``model_id`` against ``body.measurement_id``."""
     row = get_row(session, model_id)
-    try:
-        meas_row = meas_service.get_row(session, body.measurement_id)
-    except NotFoundError as exc:
-        raise NotFoundError(exc.detail, field="measurement_id") from None
+    meas_row = meas_service.get_row(session, body.measurement_id, field="measurement_id")
     request = body.model_dump(mode="json", exclude={"measurement_id"})
 
     def compute() -> dict[str, Any]:

@@ -14,24 +14,25 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db.arrays import pack, unpack
 from app.db.tables import Measurement, MeasurementSet
-from app.domains.errors import ConflictError, InvalidRequestError, PayloadTooLargeError, not_found
+from app.domains.errors import InvalidRequestError, PayloadTooLargeError
+from app.domains.kit.pages import check_limit
 from app.domains.measurements import repository as repo
+from app.domains.measurements.repository import MEASUREMENTS
 from app.domains.measurements.schemas import (
     MeasurementCreate,
     MeasurementDetail,
     MeasurementList,
     MeasurementSummary,
 )
+from app.domains.rigs.repository import RIGS
 from app.engine.core import fdata
 from app.engine.core.fdata import FrequencyData
 from app.engine.core.statespace import validate_units
 
 
-def get_row(session: Session, measurement_id: int) -> Measurement:
-    row = repo.get(session, measurement_id)
-    if row is None:
-        raise not_found("measurement", measurement_id)
-    return row
+def get_row(session: Session, measurement_id: int, field: str = "id") -> Measurement:
+    """The stored measurement (with its sets); NotFoundError (404) naming ``field`` if unknown."""
+    return MEASUREMENTS.get_or_404(session, measurement_id, field)
 
 
 def to_frequency_data(row: Measurement) -> list[FrequencyData]:
@@ -75,14 +76,9 @@ def store_measurement(
         raise InvalidRequestError("name must not be blank", field="name")
     if not sets:
         raise InvalidRequestError("a measurement needs at least one data set", field="channels")
-    existing = repo.get_by_name(session, name)
-    if existing is not None:
-        raise ConflictError(f"a measurement named {name!r} already exists (id {existing.id})", field="name")
+    MEASUREMENTS.check_name_free(session, name)
     if rig_id is not None:
-        from app.db.tables import Rig
-
-        if session.get(Rig, rig_id) is None:
-            raise not_found("rig", rig_id)
+        RIGS.get_or_404(session, rig_id)
     outputs = list(dict.fromkeys(o for fd in sets for o in fd.outputs))
     inputs = list(dict.fromkeys(i for fd in sets for i in fd.inputs))
     first = sets[0]
@@ -100,7 +96,7 @@ def store_measurement(
             std=pack(fd.std) if fd.std is not None else None,
             coherence=pack(fd.coherence) if fd.coherence is not None else None,
         ))
-    return repo.add(session, row)
+    return MEASUREMENTS.add(session, row)
 
 
 def create_from_json(session: Session, body: MeasurementCreate, settings: Settings) -> Measurement:
@@ -156,8 +152,7 @@ def list_page(
     session: Session, settings: Settings, *, name: str | None, name_contains: str | None, rig_id: int | None,
     limit: int, offset: int,
 ) -> MeasurementList:
-    if limit > settings.MAX_PAGE_SIZE:
-        raise InvalidRequestError(f"limit must be at most {settings.MAX_PAGE_SIZE}", field="limit")
+    check_limit(limit, settings)
     rows, total = repo.list_measurements(
         session, name=name, name_contains=name_contains, rig_id=rig_id, limit=limit, offset=offset
     )
@@ -166,13 +161,4 @@ def list_page(
 
 def delete(session: Session, measurement_id: int) -> None:
     """Delete a measurement and its stored analyses; 409 while models derived from it are stored."""
-    row = get_row(session, measurement_id)
-    deps = repo.dependants(session, measurement_id)
-    if deps:
-        what = "; ".join(f"{kind} {', '.join(str(i) for i in ids)}" for kind, ids in deps.items())
-        raise ConflictError(
-            f"measurement {measurement_id} cannot be deleted while objects derived from it are stored ({what}); "
-            "delete those first",
-            field="id",
-        )
-    repo.delete(session, row)
+    MEASUREMENTS.delete_guarded(session, measurement_id)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from sqlalchemy.orm import Session
 
-from app.domains.models import repository as repo
+from app.domains.models.repository import MODELS
 from app.domains.models.service import store_model
 from app.engine.core.statespace import StateSpace
 
@@ -93,11 +93,11 @@ def seed_reference_models(session: Session, *, only_if_new_database: bool = Fals
     With ``only_if_new_database`` (the start-up import) nothing is stored unless the
     database holds no model at all, so models a user deleted do not come back.
     """
-    if only_if_new_database and repo.count(session) > 0:
+    if only_if_new_database and MODELS.count(session) > 0:
         return []
     created = []
     for seed in reference_models():
-        if repo.get_by_name(session, seed.name) is not None:
+        if MODELS.get_by_name(session, seed.name) is not None:
             continue
         store_model(session, seed.sys, seed.name, source="seed", description=seed.description, meta=seed.meta)
         created.append(seed.name)

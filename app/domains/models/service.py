@@ -18,8 +18,10 @@ from app.config import Settings
 from app.db.arrays import pack, unpack
 from app.db.tables import MODEL_SOURCES, Model
 from app.domains import provenance as links
-from app.domains.errors import ConflictError, InvalidRequestError, PayloadTooLargeError, not_found
+from app.domains.errors import InvalidRequestError, PayloadTooLargeError
+from app.domains.kit.pages import check_limit
 from app.domains.models import repository as repo
+from app.domains.models.repository import MODELS
 from app.domains.models.schemas import (
     FrequencyResponseRead,
     FrequencyResponseRequest,
@@ -34,11 +36,9 @@ from app.engine.core import frequency
 from app.engine.core.statespace import StateSpace, pole_table
 
 
-def get_row(session: Session, model_id: int) -> Model:
-    row = repo.get(session, model_id)
-    if row is None:
-        raise not_found("model", model_id)
-    return row
+def get_row(session: Session, model_id: int, field: str = "id") -> Model:
+    """The stored model ``model_id``; NotFoundError (404) naming ``field`` if unknown."""
+    return MODELS.get_or_404(session, model_id, field)
 
 
 def to_state_space(row: Model) -> StateSpace:
@@ -56,12 +56,8 @@ def load_state_space(session: Session, model_id: int) -> StateSpace:
 
 
 def unique_name(session: Session, base: str) -> str:
-    """``base``, or ``base (2)``, ``base (3)``... whichever is free."""
-    name, k = base[:190], 1
-    while repo.get_by_name(session, name) is not None:
-        k += 1
-        name = f"{base[:190]} ({k})"
-    return name
+    """``base``, or ``base (2)``, ``base (3)``... whichever is free (within the name column)."""
+    return MODELS.unique_name(session, base)
 
 
 def store_model(
@@ -103,9 +99,7 @@ def store_model(
     if make_unique:
         name = unique_name(session, name)
     else:
-        existing = repo.get_by_name(session, name)
-        if existing is not None:
-            raise ConflictError(f"a model named {name!r} already exists (id {existing.id})", field="name")
+        MODELS.check_name_free(session, name)
     n, m, p = sys.n_states, len(sys.inputs), len(sys.outputs)
     row = Model(
         name=name, source=source, n_states=n, n_inputs=m, n_outputs=p,
@@ -114,7 +108,7 @@ def store_model(
         units=dict(sys.units), description=description, meta=dict(meta or {}),
         parent_id=parent_id, rig_id=rig_id, measurement_id=measurement_id,
     )
-    return repo.add(session, row)
+    return MODELS.add(session, row)
 
 
 def summary(row: Model) -> ModelSummary:
@@ -155,8 +149,7 @@ def list_page(
     session: Session, settings: Settings, *, name: str | None, name_contains: str | None, source: str | None,
     parent_id: int | None, limit: int, offset: int,
 ) -> ModelList:
-    if limit > settings.MAX_PAGE_SIZE:
-        raise InvalidRequestError(f"limit must be at most {settings.MAX_PAGE_SIZE}", field="limit")
+    check_limit(limit, settings)
     rows, total = repo.list_models(
         session, name=name, name_contains=name_contains, source=source, parent_id=parent_id,
         limit=limit, offset=offset,
@@ -166,15 +159,7 @@ def list_page(
 
 def delete(session: Session, model_id: int) -> None:
     """Delete a model and its stored analyses; 409 while anything derived from it is stored."""
-    row = get_row(session, model_id)
-    deps = repo.dependants(session, model_id)
-    if deps:
-        what = "; ".join(f"{kind} {', '.join(str(i) for i in ids)}" for kind, ids in deps.items())
-        raise ConflictError(
-            f"model {model_id} cannot be deleted while objects derived from it are stored ({what}); delete those first",
-            field="id",
-        )
-    repo.delete(session, row)
+    MODELS.delete_guarded(session, model_id)
 
 
 def poles(session: Session, model_id: int) -> PolesRead:
@@ -233,7 +218,7 @@ def provenance(session: Session, model_id: int) -> ProvenanceRead:
             parents.append({"kind": kind, "id": pid, "relation": "derived_from"})
     parents += links.parents(session, "model", model_id)
     children: list[dict[str, object]] = []
-    deps = repo.dependants(session, model_id)
+    deps = MODELS.dependants(session, model_id)
     linked = {(c["kind"], c["id"]) for c in links.children(session, "model", model_id)}
     for kind in ("model", "controller"):
         for cid in deps.get(kind, []):

@@ -6,16 +6,10 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.db.tables import Model, Rig
+from app.domains.kit.repository import Repository, equal_to
 
-
-def get(session: Session, rig_id: int) -> Rig | None:
-    return session.get(Rig, rig_id)
-
-
-def add(session: Session, row: Rig) -> Rig:
-    session.add(row)
-    session.flush()
-    return row
+#: Rig versions (immutable; a calibration stores a new version of the same lineage).
+RIGS: Repository[Rig] = Repository(Rig, "rig")
 
 
 def versions(session: Session, lineage: str) -> list[Rig]:
@@ -35,18 +29,11 @@ def list_latest(
     session: Session, *, name: str | None, all_versions: bool, limit: int, offset: int
 ) -> tuple[list[Rig], int]:
     """One page of rigs, oldest first: the newest version of each lineage (or every version)."""
-    conds = []
-    if name is not None:
-        conds.append(Rig.name == name)
+    base = select(Rig)
     if not all_versions:
         newest = select(Rig.lineage, func.max(Rig.version).label("v")).group_by(Rig.lineage).subquery()
-        base = select(Rig).join(newest, (Rig.lineage == newest.c.lineage) & (Rig.version == newest.c.v))
-    else:
-        base = select(Rig)
-    base = base.where(*conds)
-    total = session.scalar(select(func.count()).select_from(base.subquery())) or 0
-    rows = session.scalars(base.order_by(Rig.id).limit(limit).offset(offset)).all()
-    return list(rows), int(total)
+        base = base.join(newest, (Rig.lineage == newest.c.lineage) & (Rig.version == newest.c.v))
+    return RIGS.page(session, equal_to((Rig.name, name)), limit=limit, offset=offset, base=base)
 
 
 def fe_model(session: Session, rig_id: int) -> Model | None:

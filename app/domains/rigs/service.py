@@ -14,10 +14,12 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db.tables import Rig
-from app.domains.errors import InvalidRequestError, PayloadTooLargeError, not_found
+from app.domains.errors import InvalidRequestError, PayloadTooLargeError
+from app.domains.kit.pages import check_limit
 from app.domains.models.service import store_model
 from app.domains.provenance import add_link
 from app.domains.rigs import repository as repo
+from app.domains.rigs.repository import RIGS
 from app.domains.rigs.schemas import (
     BuildRead,
     CalibrateRead,
@@ -35,11 +37,9 @@ from app.engine.structure.calibrate import calibrate as engine_calibrate
 from app.engine.structure.rig import RigDescription, RigModel, build_rig, list_presets, load_preset
 
 
-def get_row(session: Session, rig_id: int) -> Rig:
-    row = repo.get(session, rig_id)
-    if row is None:
-        raise not_found("rig", rig_id)
-    return row
+def get_row(session: Session, rig_id: int, field: str = "id") -> Rig:
+    """The stored rig version ``rig_id``; NotFoundError (404) naming ``field`` if unknown."""
+    return RIGS.get_or_404(session, rig_id, field)
 
 
 def n_states_of(desc: RigDescription) -> int:
@@ -89,13 +89,12 @@ def create(session: Session, body: RigCreate, settings: Settings) -> Rig:
     check_size(desc, settings)
     row = Rig(lineage=uuid.uuid4().hex, version=1, name=desc.name, document=desc.to_dict(),
               description=desc.description, meta={"preset": preset} if preset else {})
-    return repo.add(session, row)
+    return RIGS.add(session, row)
 
 
 def list_page(session: Session, settings: Settings, *, name: str | None, all_versions: bool, limit: int,
               offset: int) -> RigList:
-    if limit > settings.MAX_PAGE_SIZE:
-        raise InvalidRequestError(f"limit must be at most {settings.MAX_PAGE_SIZE}", field="limit")
+    check_limit(limit, settings)
     rows, total = repo.list_latest(session, name=name, all_versions=all_versions, limit=limit, offset=offset)
     return RigList(items=[summary(session, r) for r in rows], total=total, limit=limit, offset=offset)
 
@@ -156,7 +155,7 @@ def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: S
     new = Rig(lineage=row.lineage, version=repo.next_version(session, row.lineage), name=row.name,
               document=result.rig.to_dict(), description=row.description,
               meta={"calibrated_from": row.id, "calibration": {k: out[k] for k in ("parameters", "residuals")}})
-    repo.add(session, new)
+    RIGS.add(session, new)
     add_link(session, "rig", new.id, "rig", row.id, relation="calibrated_from")
     return CalibrateRead(rig=read(session, new), previous_rig_id=row.id, **out)
 

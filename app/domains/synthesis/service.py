@@ -10,9 +10,9 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db.arrays import pack, unpack
 from app.db.tables import Controller
-from app.domains.errors import ConflictError, PayloadTooLargeError, not_found
+from app.domains.errors import PayloadTooLargeError
 from app.domains.models.service import get_row, to_state_space
-from app.domains.synthesis import repository as repo
+from app.domains.synthesis.repository import CONTROLLERS
 from app.domains.synthesis.schemas import (
     ControllerRead,
     ModelSynthesizeRequest,
@@ -35,15 +35,10 @@ def _design(plant: GeneralizedPlant, body: SynthesizeOptions) -> tuple[dict[str,
 def _store(session: Session, out: dict[str, Any], res: Any, model_id: int | None, body: SynthesizeOptions,
            what: str) -> Controller:
     if body.name is not None:
-        if repo.name_taken(session, body.name):
-            raise ConflictError(f"a controller named {body.name!r} already exists", field="name")
+        CONTROLLERS.check_name_free(session, body.name)
         name = body.name
     else:
-        base = f"{body.method} {what}"[:190]
-        name, k = base, 1
-        while repo.name_taken(session, name):
-            k += 1
-            name = f"{base} ({k})"
+        name = CONTROLLERS.unique_name(session, f"{body.method} {what}")
     c = res.controller
     static = res.K is not None
     row = Controller(
@@ -54,7 +49,7 @@ def _store(session: Session, out: dict[str, Any], res: Any, model_id: int | None
         description=f"{body.method} {res.structure.replace('_', ' ')} design, verified "
         f"(bound {out['bound']}, achieved {out['achieved']})",
     )
-    return repo.add(session, row)
+    return CONTROLLERS.add(session, row)
 
 
 def synthesize_for_model(session: Session, model_id: int, body: ModelSynthesizeRequest) -> SynthesisRead:
@@ -94,9 +89,7 @@ def _controller_dict(row: Controller) -> dict[str, Any]:
 
 
 def get_controller(session: Session, controller_id: int) -> ControllerRead:
-    row = repo.get(session, controller_id)
-    if row is None:
-        raise not_found("controller", controller_id)
+    row = CONTROLLERS.get_or_404(session, controller_id)
     return ControllerRead(
         id=row.id, name=row.name, kind=row.kind, method=row.method, model_id=row.model_id, n_states=row.n_states,
         inputs=list(row.inputs), outputs=list(row.outputs), controller=_controller_dict(row),
@@ -105,7 +98,4 @@ def get_controller(session: Session, controller_id: int) -> ControllerRead:
 
 
 def delete_controller(session: Session, controller_id: int) -> None:
-    row = repo.get(session, controller_id)
-    if row is None:
-        raise not_found("controller", controller_id)
-    repo.delete(session, row)
+    CONTROLLERS.delete_guarded(session, controller_id)
