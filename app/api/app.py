@@ -29,6 +29,7 @@ from app.config import Settings, get_settings
 from app.db import migrate
 from app.db.session import make_engine, make_sessionmaker
 from app.engine import ENGINE_VERSION
+from app.ui.routes import router as ui_router
 
 log = logging.getLogger("hilstab")
 
@@ -95,6 +96,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     for router in ROUTERS:
         application.include_router(router, prefix=API_PREFIX, dependencies=[Depends(require_token)])
+    application.include_router(ui_router)  # the browser pages under /ui/ (issue 11)
 
     @application.get("/", tags=["health"])
     def index() -> dict[str, str]:

@@ -15,6 +15,7 @@ from app.domains.measurements.endpoints import router as measurements_router
 from app.domains.models.endpoints import router as models_router
 from app.domains.reduction.endpoints import router as reduction_router
 from app.domains.rigs.endpoints import router as rigs_router
+from app.domains.sessions.endpoints import router as sessions_router
 from app.domains.synthesis.endpoints import router as synthesis_router
 
 ROUTERS: list[APIRouter] = [
@@ -27,4 +28,5 @@ ROUTERS: list[APIRouter] = [
     identification_router,
     diagnosis_router,
     synthesis_router,
+    sessions_router,
 ]

@@ -209,3 +209,21 @@ class ProvenanceLink(Base):
 
 
 ALL_TABLES = [Model, Rig, Measurement, MeasurementSet, Controller, AnalysisResult, ProvenanceLink]
+
+
+class DesignSession(Base):
+    """A named browser design workspace (issue 11): what is in view, K_D, requirements, notes.
+
+    ``state`` is the page's own JSON (validated in the sessions domain); ``share_token``
+    (unguessable, URL-safe) opens the session read-only at ``/ui/shared/{token}``.
+    """
+
+    __tablename__ = "design_sessions"
+    __table_args__ = (_AUTOINC,)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    name: Mapped[str] = mapped_column(String(200), index=True)
+    state: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    share_token: Mapped[str | None] = mapped_column(String(64), unique=True, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)

@@ -1,0 +1,1 @@
+"""Browser design sessions (stored workspaces, read-only share links) and the design sweep."""

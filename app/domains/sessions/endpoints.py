@@ -1,0 +1,110 @@
+"""``/api/v1/sessions``, ``/api/v1/shared-sessions/{token}`` and the rig design endpoints."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Path, Query, Response, status
+
+from app.api.deps import SessionDep, SettingsDep
+from app.domains.sessions import design, service
+from app.domains.sessions.schemas import (
+    DesignModelRead,
+    DesignModelRequest,
+    DesignSweepRead,
+    DesignSweepRequest,
+    SessionCreate,
+    SessionCreated,
+    SessionList,
+    SessionRead,
+    SessionUpdate,
+    SharedSessionRead,
+    ShareRead,
+)
+from app.domains.validation import MAX_ID
+
+router = APIRouter(tags=["sessions"])
+
+SessionId = Annotated[int, Path(ge=1, le=MAX_ID, description="Session id.")]
+RigId = Annotated[int, Path(ge=1, le=MAX_ID, description="Rig (version) id.")]
+Token = Annotated[str, Path(min_length=1, max_length=200, description="The share token of a read-only link.")]
+
+
+@router.post("/sessions", status_code=status.HTTP_201_CREATED, response_model=SessionCreated)
+def create_session(body: SessionCreate, session: SessionDep, response: Response) -> SessionCreated:
+    """Store a design session (name and view state); ``url`` is the page that restores it."""
+    created = service.create(session, body)
+    response.headers["Location"] = f"/api/v1/sessions/{created.id}"
+    return created
+
+
+@router.get("/sessions", response_model=SessionList)
+def list_sessions(
+    session: SessionDep,
+    settings: SettingsDep,
+    name_contains: Annotated[str | None, Query(max_length=200, description="Case-insensitive part of the name.")]
+    = None,
+    limit: Annotated[int, Query(ge=1, description="Page size.")] = 50,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="Sessions to skip.")] = 0,
+) -> SessionList:
+    """List design sessions, oldest first."""
+    return service.list_page(session, settings, name_contains=name_contains, limit=limit, offset=offset)
+
+
+@router.get("/sessions/{session_id}", response_model=SessionRead)
+def get_session(session_id: SessionId, session: SessionDep) -> SessionRead:
+    """A design session with its state."""
+    return service.read(service.get_row(session, session_id))
+
+
+@router.put("/sessions/{session_id}", response_model=SessionRead)
+def put_session(session_id: SessionId, body: SessionUpdate, session: SessionDep) -> SessionRead:
+    """Replace a session's name and state."""
+    return service.update(session, session_id, body)
+
+
+@router.delete("/sessions/{session_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_session(session_id: SessionId, session: SessionDep) -> Response:
+    """Delete a session (its share link stops working)."""
+    service.delete(session, session_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.post("/sessions/{session_id}/share", response_model=ShareRead)
+def share_session(session_id: SessionId, session: SessionDep) -> ShareRead:
+    """A read-only link to the session (an unguessable token; the same link on every call)."""
+    return service.share(session, session_id)
+
+
+@router.get("/shared-sessions/{token}", response_model=SharedSessionRead)
+def get_shared_session(token: Token, session: SessionDep) -> SharedSessionRead:
+    """A session seen through its read-only link."""
+    return service.shared(session, token)
+
+
+@router.put("/shared-sessions/{token}", status_code=status.HTTP_403_FORBIDDEN, response_model=None,
+            responses={403: {"description": "Always: a shared link is read-only."}})
+def put_shared_session(token: Token, session: SessionDep) -> None:
+    """Refused (403 ReadOnlySession): a shared link cannot change the session."""
+    service.refuse_shared_write(session, token)
+
+
+@router.delete("/shared-sessions/{token}", status_code=status.HTTP_403_FORBIDDEN, response_model=None,
+               responses={403: {"description": "Always: a shared link is read-only."}})
+def delete_shared_session(token: Token, session: SessionDep) -> None:
+    """Refused (403 ReadOnlySession): a shared link cannot delete the session."""
+    service.refuse_shared_write(session, token)
+
+
+@router.post("/rigs/{rig_id}/design-sweep", response_model=DesignSweepRead)
+def post_design_sweep(rig_id: RigId, body: DesignSweepRequest, session: SessionDep,
+                      settings: SettingsDep) -> dict[str, Any]:
+    """Poles, tool damping, b_max, FRF g_yt,w and lobe envelope on one K_D grid (cached; the design page)."""
+    return design.sweep(session, rig_id, body, settings)
+
+
+@router.post("/rigs/{rig_id}/design-model", status_code=status.HTTP_201_CREATED, response_model=DesignModelRead)
+def post_design_model(rig_id: RigId, body: DesignModelRequest, session: SessionDep,
+                      settings: SettingsDep) -> DesignModelRead:
+    """Store the rig's closed loop at one K_D as a model (source closed_loop)."""
+    return design.store_design_model(session, rig_id, body, settings)
