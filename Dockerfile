@@ -2,6 +2,8 @@
 # (a volume), or PostgreSQL when HILSTAB_DATABASE_URL names one.
 #   docker build -t hilstab .
 #   docker run --rm -p 8000:8000 -v hilstab-data:/data hilstab
+# Dependencies come from the lock requirements/runtime.txt (hashes checked), the same
+# versions the tests ran with; refresh it with `bash scripts/lock.sh`.
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -11,17 +13,16 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     HILSTAB_DATA_DIR=/data
 
 WORKDIR /srv/hilstab
-# dependencies first (a layer that survives code changes); the stub package lets pip
-# resolve them from pyproject.toml before the code is copied
-COPY pyproject.toml README.md ./
-RUN mkdir -p app benchmarks && touch app/__init__.py benchmarks/__init__.py \
-    && pip install . && pip uninstall -y hilstab && rm -rf app benchmarks build *.egg-info
-COPY alembic.ini ./
+# dependencies first: a layer that survives code changes
+COPY requirements/runtime.txt requirements/runtime.txt
+RUN pip install --require-hashes -r requirements/runtime.txt
+COPY pyproject.toml README.md alembic.ini ./
 COPY app ./app
 COPY benchmarks ./benchmarks
 COPY migrations ./migrations
-# editable: the migrations directory stays beside the package, where app.db.migrate finds it
-RUN pip install --no-deps -e . \
+# editable, without dependencies (all locked above) and with the locked setuptools: the
+# migrations directory stays beside the package, where app.db.migrate finds it
+RUN pip install --no-deps --no-build-isolation -e . \
     && useradd --create-home --uid 10001 hilstab \
     && mkdir -p /data && chown hilstab /data
 

@@ -48,10 +48,14 @@ install_locked() {
         return 0
     fi
     echo "installing requirements/$set.txt into $VENV (hashes checked)" >&2
+    # (a machine whose pip.conf names a local index that lacks most packages makes pip warn
+    # once per package; those lines are dropped, everything else pip says is kept)
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
-        --require-hashes -r "requirements/$set.txt"
+        --require-hashes -r "requirements/$set.txt" \
+        2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check \
-        --no-deps --no-build-isolation -e .
+        --no-deps --no-build-isolation -e . \
+        2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
     echo "$want" > "$stamp"
     if [ "$set" = dev ]; then
         # dev.txt pins every runtime package at the runtime version (lockfile.py checks it)

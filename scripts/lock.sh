@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Refresh the lock files from pyproject.toml, for Python 3.11 on Linux, with sha256 hashes:
-#   requirements/dev.txt      everything: the service, [dev] tools, the build backend, pip
-#   requirements/runtime.txt  the service alone (the Dockerfile), at the same versions
+#   requirements/dev.txt      everything: the service, the [dev] tools, the build backend, pip
+#   requirements/runtime.txt  the service, the build backend and pip (the Dockerfile), at
+#                             the versions dev.txt pins
 #   bash scripts/lock.sh                      keep every pin that still fits; add what is new
 #   bash scripts/lock.sh --upgrade            move everything to the newest releases
 #   bash scripts/lock.sh --upgrade-package numpy   move one package (and what it needs)
@@ -44,7 +45,8 @@ stamp requirements/dev.txt
 # the runtime set, constrained to the versions dev.txt chose
 grep -E '^[A-Za-z0-9][A-Za-z0-9._-]*(\[[^]]*\])?==' requirements/dev.txt | sed -e 's/ *\\$//' > "$dev_pins"
 echo "lock: requirements/runtime.txt" >&2
-"$uv" pip compile pyproject.toml -c "$dev_pins" "${common[@]}" --no-annotate -o requirements/runtime.txt
+"$uv" pip compile pyproject.toml "$build_in" -c "$dev_pins" "${common[@]}" --no-annotate \
+    -o requirements/runtime.txt
 stamp requirements/runtime.txt
 
 "$py" scripts/lockfile.py check

@@ -1,7 +1,7 @@
 """The lock files and pyproject.toml: one digest ties them together (standard library only).
 
-``requirements/runtime.txt`` (the service) and ``requirements/dev.txt`` (the service, the
-dev tools and the build backend) are written by ``bash scripts/lock.sh`` with
+``requirements/runtime.txt`` (the service) and ``requirements/dev.txt`` (the service and the
+dev tools), each with the build backend and pip, are written by ``bash scripts/lock.sh`` with
 ``uv pip compile --generate-hashes`` for Python 3.11 on Linux. Each starts with a line
 
     # pyproject-dependencies-sha256: <hex>
@@ -31,8 +31,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 DIGEST_PREFIX = "# pyproject-dependencies-sha256:"
 LOCKS = {"runtime": "requirements/runtime.txt", "dev": "requirements/dev.txt"}
-# what dev.txt installs beyond [project.optional-dependencies]: the build backend, so that
-# `pip install --no-build-isolation -e .` needs nothing unlocked
+# locked beside [build-system].requires, so that installing the lock and then
+# `pip install --no-deps --no-build-isolation -e .` runs nothing unlocked
 BUILD_EXTRAS = ("pip",)
 
 _NAME = re.compile(r"^\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
@@ -120,11 +120,11 @@ def problems(repo: Path = REPO) -> list[str]:
     want = dependency_digest(pyproject)
     tables = dependency_tables(pyproject)
     runtime_names = {requirement_name(r) for r in tables["dependencies"]}  # type: ignore[union-attr]
+    runtime_names |= {requirement_name(r) for r in tables["build-system.requires"]}  # type: ignore[union-attr]
+    runtime_names |= set(BUILD_EXTRAS)
     dev_names = set(runtime_names)
     for reqs in tables["optional-dependencies"].values():  # type: ignore[union-attr]
         dev_names |= {requirement_name(r) for r in reqs}
-    dev_names |= {requirement_name(r) for r in tables["build-system.requires"]}  # type: ignore[union-attr]
-    dev_names |= set(BUILD_EXTRAS)
     found: list[str] = []
     locks: dict[str, Lock] = {}
     for key, rel in LOCKS.items():

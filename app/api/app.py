@@ -21,6 +21,7 @@ from sqlalchemy import text
 
 import app as app_pkg
 from app.api.deps import require_token
+from app.api.docs_assets import install_docs
 from app.api.errors import error_response, install_error_handlers
 from app.api.limits import BodyLimitMiddleware
 from app.api.openapi import install_openapi
@@ -78,7 +79,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description=DESCRIPTION,
         lifespan=lifespan,
         openapi_url=f"{API_PREFIX}/openapi.json",
-        docs_url="/docs",
+        docs_url=None,  # /docs and /redoc: app.api.docs_assets, offline
         redoc_url=None,
     )
     application.state.settings = settings
@@ -88,6 +89,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     install_error_handlers(application)
     install_openapi(application)
+    install_docs(application, f"{API_PREFIX}/openapi.json")
     application.add_middleware(BodyLimitMiddleware, max_bytes=settings.MAX_UPLOAD_BYTES)
     if settings.CORS_ORIGINS:
         application.add_middleware(
@@ -102,7 +104,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def index() -> dict[str, str]:
         """Where things are: the API root, its OpenAPI document and the interactive docs."""
         return {"service": "hilstab", "version": app_pkg.__version__, "api": API_PREFIX,
-                "openapi": f"{API_PREFIX}/openapi.json", "docs": "/docs", "health": "/healthz"}
+                "openapi": f"{API_PREFIX}/openapi.json", "docs": "/docs", "redoc": "/redoc",
+                "health": "/healthz"}
 
     @application.get("/healthz", tags=["health"], response_model=None)
     def healthz() -> Any:
