@@ -10,6 +10,7 @@ from fastapi import APIRouter
 from app.domains.analyses.endpoints import router as analyses_router
 from app.domains.analyses.stability_endpoints import router as stability_router
 from app.domains.diagnosis.endpoints import router as diagnosis_router
+from app.domains.exports.endpoints import router as exports_router
 from app.domains.identification.endpoints import router as identification_router
 from app.domains.measurements.endpoints import router as measurements_router
 from app.domains.models.endpoints import router as models_router
@@ -28,5 +29,6 @@ ROUTERS: list[APIRouter] = [
     identification_router,
     diagnosis_router,
     synthesis_router,
+    exports_router,
     sessions_router,
 ]

@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from app.engine.core.fdata import FrequencyData, from_dict, parse_frf_csv
+from app.engine.core.fdata import FrequencyData, from_dict, read_measurement
 from app.engine.core.statespace import StateSpace
 
 EXIT_OK = 0
@@ -72,8 +72,11 @@ def load_model_file(path: str) -> StateSpace:
     return StateSpace.from_dict({k: data[k] for k in MODEL_KEYS if k in data})
 
 
-def load_measurement_file(path: str, units: Mapping[str, str] | None = None) -> list[FrequencyData]:
-    """A measurement file: the long CSV format (``.csv``) or the JSON body of POST /api/v1/measurements."""
+def load_measurement_file(
+    path: str, units: Mapping[str, str] | None = None, args: argparse.Namespace | None = None,
+) -> list[FrequencyData]:
+    """A measurement file in any format ``read_measurement`` detects (long or wide CSV, UFF 58, .mat, the
+    JSON body of POST /api/v1/measurements); ``args`` carries the :func:`add_measurement_options` flags."""
     if path.lower().endswith(".json"):
         data = read_json(path)
         if not isinstance(data, Mapping):
@@ -82,7 +85,70 @@ def load_measurement_file(path: str, units: Mapping[str, str] | None = None) -> 
         if units is not None:
             body["units"] = dict(units)
         return from_dict(body)
-    return parse_frf_csv(read_text(path), units)
+    options: dict[str, Any] = {"units": dict(units) if units is not None else None}
+    for key, flag in (("channel_map", "channel_map"), ("quantity", "quantity"), ("frequency_unit", "frequency_unit"),
+                      ("frequency_variable", "frequency_variable"), ("format", "input_format")):
+        value = getattr(args, flag, None)
+        if value is not None:
+            options[key] = value
+    if getattr(args, "drop_zero_frequency", False):
+        options["drop_zero_frequency"] = True
+    return read_measurement(read_bytes(path), path, options)
+
+
+def read_bytes(path: str) -> bytes:
+    """The bytes of ``path`` (``-`` for stdin), or CliError naming the problem."""
+    if path == "-":
+        return sys.stdin.buffer.read()
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        raise CliError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise CliError(f"{path}: is a directory") from None
+    except OSError as exc:
+        raise CliError(f"{path}: {exc.strerror}") from None
+
+
+def _json_object(text: str) -> dict[str, str]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        raise argparse.ArgumentTypeError('takes JSON such as {"12:+1": "w", "2:+1": "y_t"}') from None
+    if not isinstance(value, dict) or not all(isinstance(v, str) for v in value.values()):
+        raise argparse.ArgumentTypeError('takes a JSON object of strings such as {"12:+1": "w"}')
+    return value
+
+
+def add_measurement_options(parser: argparse.ArgumentParser) -> None:
+    """Flags of the measurement readers (UFF 58, .mat, wide CSV; see docs/files.md)."""
+    g = parser.add_argument_group("measurement file")
+    g.add_argument("--channel-map", type=_json_object, metavar="JSON",
+                   help='rename channel ends, e.g. \'{"12:+1": "w", "2:+1": "y_t"}\'')
+    g.add_argument("--quantity", choices=["displacement", "velocity", "acceleration"],
+                   help="what a CSV/.mat holds over force (receptance by default); converted to receptance")
+    g.add_argument("--frequency-unit", choices=["Hz", "rad/s"], help=".mat: unit of the frequency variable")
+    g.add_argument("--frequency-variable", metavar="NAME", help=".mat: the frequency variable (default f or w)")
+    g.add_argument("--input-format", choices=["csv", "csv-wide", "uff58", "mat", "json"],
+                   help="the file's format, instead of detecting it from the content")
+    g.add_argument("--drop-zero-frequency", action="store_true", help="drop a leading 0 Hz line")
+
+
+def add_rig_source(parser: argparse.ArgumentParser) -> None:
+    """The rig verbs' source: a RIG.json argument or ``--preset NAME`` (one of them)."""
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("rig", nargs="?", metavar="RIG.json", help="rig description file ('-' for stdin)")
+    src.add_argument("--preset", help=f"a shipped preset ({', '.join(p['name'] for p in list_presets())})")
+
+
+def load_rig_description(args: argparse.Namespace) -> RigDescription:
+    """The rig named by ``--preset`` or read from the RIG.json argument (the rig verbs share it)."""
+    if args.preset is not None:
+        return load_preset(args.preset)
+    doc = read_json(args.rig)
+    if not isinstance(doc, Mapping):
+        raise CliError(f"{args.rig}: a rig file holds a JSON object (materials, segments, actuators, sensors)")
+    return RigDescription.from_dict(doc)
 
 
 def add_json_flag(parser: argparse.ArgumentParser) -> None:

@@ -12,9 +12,11 @@ import argparse
 from collections.abc import Mapping
 from typing import Any
 
+from app.cli import figures
 from app.cli.common import (
     EXIT_OK,
     add_json_flag,
+    add_measurement_options,
     emit,
     load_measurement_file,
     load_model_file,
@@ -37,13 +39,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--max-effects", type=int, help="most effects to accept (default 4)")
     p.add_argument("--n-averages", type=int, help="averages behind a coherence column")
     p.add_argument("--pade-order", type=int, default=4, help="Pade order of each delay in the augmented model")
+    add_measurement_options(p)
+    figures.add_plot_flag(p)
     add_json_flag(p)
     p.set_defaults(func=cmd_diagnose)
 
 
 def diagnose_files(args: argparse.Namespace) -> dict[str, Any]:
     sys_ = load_model_file(args.model)
-    fds = load_measurement_file(args.measurement)
+    fds = load_measurement_file(args.measurement, None, args)
     rep = diagnose(sys_, fds, effects=args.effects, max_effects=args.max_effects, n_averages=args.n_averages,
                    pade_order=args.pade_order)
     return rep.to_dict(inline_model=True)
@@ -75,5 +79,9 @@ def _human(r: Mapping[str, Any]) -> str:
 
 
 def cmd_diagnose(args: argparse.Namespace) -> int:
-    emit(diagnose_files(args), args.json, _human)
+    result = diagnose_files(args)
+    emit(result, args.json, _human)
+    if args.plot:
+        fds = load_measurement_file(args.measurement, None, args)
+        figures.save(figures.diagnosis_figure(load_model_file(args.model), result, fds), args.plot)
     return EXIT_OK

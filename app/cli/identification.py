@@ -14,11 +14,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from app.cli import figures
 from app.cli.common import (
     EXIT_CHECK_FAILED,
     EXIT_OK,
     CliError,
     add_json_flag,
+    add_measurement_options,
     emit,
     load_measurement_file,
     load_model_file,
@@ -55,6 +57,7 @@ def _selection(p: argparse.ArgumentParser) -> None:
     p.add_argument("--omega-max", type=float, metavar="RAD_S", help="upper end of the band, rad/s")
     p.add_argument("--excitation-level", type=float, help="which excitation level, for a file with several")
     p.add_argument("--units", type=_units, help='units of the measurement file, JSON, e.g. {"length": "mm"}')
+    add_measurement_options(p)
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -81,6 +84,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--save", metavar="MODEL.json", help="write the model as a POST /api/v1/models body")
     p.add_argument("--strict", action="store_true", help="exit 1 when the fit report has warnings")
     add_json_flag(p)
+    figures.add_plot_flag(p)
     p.set_defaults(func=cmd_identify)
 
     c = subparsers.add_parser(
@@ -93,11 +97,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     c.add_argument("models", metavar="MODEL.json", nargs="+", help="model files")
     _selection(c)
     add_json_flag(c)
+    figures.add_plot_flag(c)
     c.set_defaults(func=cmd_compare)
 
 
 def _load(args: argparse.Namespace) -> Any:
-    sets = load_measurement_file(args.measurement, args.units)
+    sets = load_measurement_file(args.measurement, args.units, args)
     return pick_level(sets, args.excitation_level)
 
 
@@ -150,6 +155,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
         return "\n".join(lines).rstrip()
 
     emit(result, args.json, human)
+    if args.plot:
+        figures.save(figures.identify_figure(_load(args), result, args), args.plot)
     if args.strict and result["fit"]["warnings"]:
         print(f"hilstab identify: the fit report has {len(result['fit']['warnings'])} warning(s)", file=sys.stderr)
         return EXIT_CHECK_FAILED
@@ -188,4 +195,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
                           "", f"best: {r['best']}"])
 
     emit(result, args.json, human)
+    if args.plot:
+        figures.save(figures.fit(result, _load(args).units, "comparison: data and models"), args.plot)
     return EXIT_OK

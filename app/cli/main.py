@@ -15,6 +15,7 @@ from types import ModuleType
 from sqlalchemy.exc import OperationalError
 
 import app
+import app.cli.export as files_cli
 from app.cli import db, diagnosis, identification, models, rig, seed, server, stability, synthesis
 from app.cli.common import EXIT_USAGE, CliError
 from app.engine.core.errors import EngineError
@@ -29,6 +30,7 @@ COMMANDS: list[ModuleType] = [
     diagnosis,
     identification,
     stability,
+    files_cli,
 ]
 
 

@@ -15,12 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from app.cli import figures
 from app.cli.common import (
     EXIT_CHECK_FAILED,
     EXIT_OK,
     CliError,
     add_json_flag,
     emit,
+    load_measurement_file,
     load_model_file,
     table,
 )
@@ -53,7 +55,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     f.add_argument("--omega", type=float, nargs="+", metavar="W", help="explicit frequencies, rad/s")
     f.add_argument("--outputs", nargs="+", metavar="NAME", help="outputs to keep (all by default)")
     f.add_argument("--inputs", nargs="+", metavar="NAME", help="inputs to keep (all by default)")
+    f.add_argument("--overlay", metavar="MEAS", help="with --plot: a measurement file drawn over the model")
     add_json_flag(f)
+    figures.add_plot_flag(f)
     f.set_defaults(func=cmd_frf)
 
 
@@ -106,4 +110,7 @@ def cmd_frf(args: argparse.Namespace) -> int:
         return out.getvalue()
 
     emit(result, args.json, human)
+    if args.plot:
+        overlay = load_measurement_file(args.overlay, sys_.units) if args.overlay else []
+        figures.save(figures.bode(result, sys_.units, overlay), args.plot)
     return EXIT_OK

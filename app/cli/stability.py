@@ -17,6 +17,7 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
+from app.cli import figures
 from app.cli.common import EXIT_OK, CliError, add_json_flag, emit, load_model_file, table
 from app.cli.rig import load_rig_description
 from app.domains.analyses.stability_schemas import (
@@ -65,6 +66,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     lo.add_argument("--mode", choices=["up", "down"], default="down", help="milling: up or down (default)")
     lo.add_argument("--y-channel", metavar="OUTPUT,INPUT", help="milling: normal-direction channel")
     add_json_flag(lo)
+    figures.add_plot_flag(lo)
     lo.set_defaults(func=cmd_lobes)
 
     r = subparsers.add_parser(
@@ -79,6 +81,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     r.add_argument("--points", type=int, default=200)
     r.add_argument("--radius", type=float, help="only branches within this distance of the origin, rad/s")
     add_json_flag(r)
+    figures.add_plot_flag(r)
     r.set_defaults(func=cmd_root_locus)
 
 
@@ -94,6 +97,7 @@ def register_rig_verbs(verbs: argparse._SubParsersAction[argparse.ArgumentParser
     rl.add_argument("--points", type=int, default=200)
     rl.add_argument("--radius", type=float, default=5000.0, help="branches within this radius, rad/s (5000)")
     add_json_flag(rl)
+    figures.add_plot_flag(rl)
     rl.set_defaults(func=cmd_rig_root_locus)
 
     pd = verbs.add_parser(
@@ -193,6 +197,8 @@ def cmd_lobes(args: argparse.Namespace) -> int:
         return text
 
     emit(result, args.json, human)
+    if args.plot:
+        figures.save(figures.lobes(result), args.plot)
     return EXIT_OK
 
 
@@ -211,14 +217,20 @@ def cmd_root_locus(args: argparse.Namespace) -> int:
     sys_ = load_model_file(args.model)
     body = _request(RootLocusRequest, input=args.input, output=args.output, gain_min=args.gain_min,
                     gain_max=args.gain_max, points=args.points, radius_rad_s=args.radius)
-    emit(model_root_locus_result(sys_, body), args.json, _locus_human)
+    result = model_root_locus_result(sys_, body)
+    emit(result, args.json, _locus_human)
+    if args.plot:
+        figures.save(figures.root_locus(result, f"root locus u = -k y ({args.input} from {args.output})"), args.plot)
     return EXIT_OK
 
 
 def cmd_rig_root_locus(args: argparse.Namespace) -> int:
     body = _request(RigRootLocusRequest, kd_min=args.kd_min, kd_max=args.kd_max, points=args.points,
                     radius_rad_s=args.radius)
-    emit(rig_root_locus_result(_rig(args), body), args.json, _locus_human)
+    result = rig_root_locus_result(_rig(args), body)
+    emit(result, args.json, _locus_human)
+    if args.plot:
+        figures.save(figures.root_locus(result, "rig root locus over K_D"), args.plot)
     return EXIT_OK
 
 

@@ -30,8 +30,9 @@ router = APIRouter(prefix="/measurements", tags=["measurements"])
 MeasurementId = Annotated[int, Path(ge=1, le=MAX_ID, description="Measurement id.")]
 
 _CSV_DOC = (
-    "Long format, header `omega_rad_s,output,input,real,imag` (or `magnitude,phase_deg` instead of "
-    "`real,imag`), optional `coherence`, `std`, `excitation_level`. Every channel shares one strictly "
+    "Long CSV, header `omega_rad_s,output,input,real,imag` (or `magnitude,phase_deg` instead of "
+    "`real,imag`), optional `coherence`, `std`, `excitation_level`; or wide CSV, UFF dataset 58 or MATLAB "
+    ".mat (detected from the content, see docs/files.md). Every channel shares one strictly "
     "increasing grid of positive frequencies."
 )
 
@@ -49,6 +50,12 @@ _UPLOAD_OPENAPI: dict[str, Any] = {
                         "units": {"type": "string", "description": 'JSON, e.g. {"length": "mm", "force": "N"}'},
                         "description": {"type": "string"},
                         "rig_id": {"type": "integer"},
+                        "channel_map": {"type": "string", "description": 'JSON, e.g. {"12:+1": "w", "2:+1": "y_t"}'},
+                        "quantity": {"type": "string", "enum": ["displacement", "velocity", "acceleration"]},
+                        "frequency_unit": {"type": "string", "enum": ["Hz", "rad/s"]},
+                        "frequency_variable": {"type": "string", "description": ".mat frequency variable"},
+                        "format": {"type": "string", "enum": ["csv", "csv-wide", "uff58", "mat", "json"]},
+                        "drop_zero_frequency": {"type": "boolean"},
                     },
                 }
             },
@@ -67,21 +74,17 @@ def _validation_error(exc: ValidationError) -> RequestValidationFailed:
 
 
 async def _form_upload(request: Request) -> dict[str, Any]:
-    form = await request.form(max_files=1, max_fields=10)
+    form = await request.form(max_files=1, max_fields=16)
     file = form.get("file")
     if not isinstance(file, UploadFile):
-        raise InvalidRequestError("the multipart upload needs a CSV file in the field 'file'", field="file")
-    raw = await file.read()
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise InvalidRequestError("the uploaded file is not UTF-8 text (a CSV is expected)", field="file") from None
+        raise InvalidRequestError("the multipart upload needs a measurement file in the field 'file'", field="file")
+    raw = await file.read()  # the readers detect the format from the bytes (and refuse NUL in text formats)
     name = form.get("name")
     if not isinstance(name, str) or not name.strip():
         raise InvalidRequestError("the multipart upload needs a 'name' field", field="name")
     if len(name.strip()) > 200:
         raise InvalidRequestError("name must be at most 200 characters", field="name")
-    for field, value in (("name", name), ("description", form.get("description")), ("file", text)):
+    for field, value in (("name", name), ("description", form.get("description"))):
         if isinstance(value, str) and "\x00" in value:
             raise InvalidRequestError("text must not contain the NUL character (U+0000)", field=field)
     units: dict[str, str] | None = None
@@ -102,9 +105,31 @@ async def _form_upload(request: Request) -> dict[str, Any]:
         rig_id = int(rig_raw)
     description = form.get("description")
     return {
-        "text": text, "name": name.strip(), "units": units, "rig_id": rig_id,
+        "data": raw, "name": name.strip(), "units": units, "rig_id": rig_id,
         "description": description if isinstance(description, str) else "",
+        "filename": file.filename, "options": _read_options(form),
     }
+
+
+def _read_options(form: Any) -> dict[str, Any]:
+    """The file-reading options of the upload form (``app.engine.io.options.ReadOptions``)."""
+    options: dict[str, Any] = {}
+    for key in ("quantity", "frequency_unit", "frequency_variable", "format"):
+        value = form.get(key)
+        if isinstance(value, str) and value.strip():
+            options[key] = value.strip()
+    raw_map = form.get("channel_map")
+    if isinstance(raw_map, str) and raw_map.strip():
+        try:
+            options["channel_map"] = json.loads(raw_map)
+        except json.JSONDecodeError:
+            raise InvalidRequestError('channel_map must be JSON such as {"12:+1": "w"}', field="channel_map") from None
+    drop = form.get("drop_zero_frequency")
+    if isinstance(drop, str) and drop.strip():
+        if drop.strip().lower() not in ("true", "false"):
+            raise InvalidRequestError("drop_zero_frequency must be true or false", field="drop_zero_frequency")
+        options["drop_zero_frequency"] = drop.strip().lower() == "true"
+    return options
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=MeasurementSummary,
@@ -117,8 +142,9 @@ async def create_measurement(
     if ctype == "multipart/form-data":
         form = await _form_upload(request)
         row = await run_in_threadpool(
-            service.create_from_csv, session, form["text"], form["name"], settings, units=form["units"],
-            description=form["description"], rig_id=form["rig_id"],
+            service.create_from_csv, session, form["data"], form["name"], settings, units=form["units"],
+            description=form["description"], rig_id=form["rig_id"], filename=form["filename"],
+            options=form["options"],
         )
     elif ctype == "application/json" or ctype.endswith("+json"):
         raw = await request.body()

@@ -116,10 +116,13 @@ def create_from_json(session: Session, body: MeasurementCreate, settings: Settin
 
 
 def create_from_csv(
-    session: Session, text: str, name: str, settings: Settings, *, units: dict[str, str] | None = None,
-    description: str = "", rig_id: int | None = None,
+    session: Session, text: str | bytes, name: str, settings: Settings, *, units: dict[str, str] | None = None,
+    description: str = "", rig_id: int | None = None, filename: str | None = None,
+    options: dict[str, Any] | None = None,
 ) -> Measurement:
-    sets = fdata.parse_frf_csv(text, validate_units(units))
+    """Store an uploaded file: long or wide CSV, UFF 58 or .mat, detected by content (``fdata.read_measurement``)."""
+    data = text.encode("utf-8") if isinstance(text, str) else text
+    sets = fdata.read_measurement(data, filename, {**(options or {}), "units": units})
     check_limits(sets, settings)
     return store_measurement(session, sets, name, description=description, rig_id=rig_id)
 

@@ -49,6 +49,7 @@ import scipy.optimize
 
 from app.engine.core.errors import (
     DimensionMismatchError,
+    EngineError,
     InvalidParameterError,
     NonFiniteError,
     NotConvergedError,
@@ -518,3 +519,69 @@ def pole_list(z: ComplexArray, T: float) -> list[dict[str, float | None]]:
                     "omega_n_rad_s": float(wn) if math.isfinite(wn) else None,
                     "zeta": float(-s.real / wn) if math.isfinite(wn) and wn > 0 else None})
     return out
+
+
+def discretization_report(
+    controller: dict[str, Any], sample_time_s: float, method: str = "tustin", prewarp_rad_s: float | None = None,
+    model: StateSpace | None = None, cutting_output: str = "y_t", cutting_input: str = "w",
+    delay_samples: int = 1, prefix: str = "hilstab_ctrl",
+) -> tuple[dict[str, Any], DiscreteController]:
+    """Discretise a controller and report what the real-time target needs (the API's and the CLI's answer).
+
+    Parameters
+    ----------
+    controller
+        ``{"K"}`` or ``{"A", "B", "C", "D"}`` with ``inputs`` (y) and ``outputs`` (u), the
+        ``controller`` of ``GET /api/v1/controllers/{id}``.
+    sample_time_s, method, prewarp_rad_s
+        See :func:`discretize`.
+    model
+        The continuous plant for the sampled loop (None: no closed-loop figures).
+    cutting_output, cutting_input, delay_samples
+        See :func:`sampled_loop`.
+    prefix
+        C identifier prefix of the generated code.
+
+    Returns
+    -------
+    (dict, DiscreteController)
+        ``{"sample_time_s", "method", "prewarp_rad_s", "controller" (the discrete matrices),
+        "poles", "controller_stable", "closed_loop" (or None), "code"}`` and the controller.
+    """
+    from app.engine.synthesis.ccode import c_code
+
+    A, B, C, D, ins, outs = continuous_controller(controller)
+    dc = discretize(A, B, C, D, sample_time_s, method, prewarp_rad_s, ins, outs)
+    poles = dc.poles()
+    closed: dict[str, Any] | None = None
+    if model is not None:
+        loop = sampled_loop(model, dc, cutting_output, cutting_input, delay_samples)
+        closed = {
+            "delay_samples": loop.delay_samples, "stable": loop.stable, "spectral_radius": loop.spectral_radius,
+            "poles": pole_list(loop.poles, loop.sample_time_s), "output": cutting_output, "input": cutting_input,
+            "b_max": None, "b_max_unit": force_per_length_unit(dict(model.units)), "chatter_frequency_rad_s": None,
+            "nyquist_rad_s": math.pi / loop.sample_time_s, "b_max_continuous": None, "b_max_relative_change": None,
+            "note": None,
+        }
+        if loop.stable:
+            try:
+                sb = sampled_b_max(loop)
+                closed.update(b_max=sb.b_max, chatter_frequency_rad_s=sb.chatter_frequency_rad_s)
+            except NoStabilityLimitError:
+                closed["note"] = "Re G_d is never negative: no chatter limit at this sample time"
+        else:
+            closed["note"] = (f"the sampled loop is unstable (largest |z| = {loop.spectral_radius:.6g}); "
+                              "shorten the sample time")
+        try:
+            closed["b_max_continuous"] = continuous_b_max(model, A, B, C, D, ins, outs, cutting_output, cutting_input)
+        except EngineError as exc:  # an unstable continuous loop has no b_max either; say so
+            closed["note"] = ((closed["note"] + "; ") if closed["note"] else "") + f"continuous loop: {exc.detail}"
+        if closed["b_max"] is not None and closed["b_max_continuous"]:
+            closed["b_max_relative_change"] = closed["b_max"] / closed["b_max_continuous"] - 1.0
+    report = {
+        "sample_time_s": dc.sample_time_s, "method": dc.method, "prewarp_rad_s": dc.prewarp_rad_s,
+        "controller": dc.to_dict(), "poles": pole_list(poles, dc.sample_time_s),
+        "controller_stable": bool(poles.size == 0 or np.max(np.abs(poles)) < 1.0),
+        "closed_loop": closed, "code": c_code(dc, prefix).to_dict(),
+    }
+    return report, dc

@@ -1,0 +1,1 @@
+"""Files out: model and measurement exports, discrete-time controllers with C code."""
