@@ -47,11 +47,19 @@ def plotly_js_path() -> Path:
     return path
 
 
-def _page(request: Request, template: str, title: str, boot: dict[str, Any], status: int = 200) -> HTMLResponse:
+def _page(request: Request, template: str, title: str, boot: dict[str, Any], status: int = 200,
+          **extra: Any) -> HTMLResponse:
+    # "</" never appears inside the bootstrap <script> (a name could hold "</script>")
+    boot_json = json.dumps(boot).replace("</", "<\\/")
     return templates.TemplateResponse(
-        request, template, {"title": title, "boot_json": json.dumps(boot), "version": app_pkg.__version__},
+        request, template, {"title": title, "boot_json": boot_json, "version": app_pkg.__version__, **extra},
         status_code=status,
     )
+
+
+def _not_found(request: Request, exc: NotFoundError) -> HTMLResponse:
+    return _page(request, "error.html", "Not found", {"page": "error"}, status=404, code="NotFound",
+                 detail=exc.detail, field=exc.field)
 
 
 @router.get("/static/plotly.min.js")
@@ -105,11 +113,17 @@ def _restore(request: Request, name: str, state: dict[str, Any], boot: dict[str,
 
 @router.get("/sessions/{session_id}", response_class=HTMLResponse)
 def session_page(request: Request, session_id: Id, db: SessionDep) -> HTMLResponse:
-    row = sessions.get_row(db, session_id)
+    try:
+        row = sessions.get_row(db, session_id)
+    except NotFoundError as exc:
+        return _not_found(request, exc)
     return _restore(request, row.name, dict(row.state), {"session_id": row.id, "read_only": False})
 
 
 @router.get("/shared/{token}", response_class=HTMLResponse)
 def shared_page(request: Request, token: str, db: SessionDep) -> HTMLResponse:
-    view = sessions.shared(db, token)
+    try:
+        view = sessions.shared(db, token)
+    except NotFoundError as exc:
+        return _not_found(request, exc)
     return _restore(request, view.name, view.state, {"share_token": token, "read_only": True})

@@ -187,7 +187,8 @@ async function main() {
     `poles checked against a direct eig to ${fmt(S.direct_check_max_rel_error, 2)}). b_max rises from ${fmt(S.b_max_base)} at the base ` +
     `K_D ${fmt(S.kd_base)} to ${fmt(S.b_max_at_opt)} at the optimal-damping K_D ${fmt(S.kd_opt)} (${fmt(S.b_max_max)} at ${fmt(S.kd_for_max_b_max)}) ${S.b_max_unit}.`;
   $("bmax-unit").textContent = S.b_max_unit; $("floor-unit").textContent = S.b_max_unit;
-  if (!Number($("bmax-floor").value)) $("bmax-floor").value = String(Number(S.b_max_base.toPrecision(3)));
+  // a default goal between the base design and the optimum: the band shows where it is met
+  if (!Number($("bmax-floor").value)) $("bmax-floor").value = String(Number((1.5 * S.b_max_base).toPrecision(2)));
   const slider = $("kd-slider");
   slider.max = String(S.kd_Ns_per_m.length - 1);
   for (const id of ["kd-slider", "kd-input", "go-base", "go-opt", "go-bmax", "store-model"]) $(id).disabled = false;
