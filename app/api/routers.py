@@ -9,6 +9,7 @@ from fastapi import APIRouter
 
 from app.domains.analyses.endpoints import router as analyses_router
 from app.domains.analyses.stability_endpoints import router as stability_router
+from app.domains.approvals.endpoints import router as approvals_router
 from app.domains.diagnosis.endpoints import router as diagnosis_router
 from app.domains.exports.endpoints import router as exports_router
 from app.domains.identification.endpoints import router as identification_router
@@ -31,4 +32,5 @@ ROUTERS: list[APIRouter] = [
     synthesis_router,
     exports_router,
     sessions_router,
+    approvals_router,
 ]

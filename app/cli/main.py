@@ -16,7 +16,18 @@ from sqlalchemy.exc import OperationalError
 
 import app
 import app.cli.export as files_cli
-from app.cli import db, diagnosis, identification, models, rig, seed, server, stability, synthesis
+from app.cli import (
+    approve,
+    db,
+    diagnosis,
+    identification,
+    models,
+    rig,
+    seed,
+    server,
+    stability,
+    synthesis,
+)
 from app.cli.common import EXIT_USAGE, CliError
 from app.engine.core.errors import EngineError
 
@@ -30,6 +41,7 @@ COMMANDS: list[ModuleType] = [
     diagnosis,
     identification,
     stability,
+    approve,
     files_cli,
 ]
 

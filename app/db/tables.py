@@ -227,3 +227,34 @@ class DesignSession(Base):
     share_token: Mapped[str | None] = mapped_column(String(64), unique=True, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class Approval(Base):
+    """A CI model approval (issue 12): a policy's verdict on a model, append-only.
+
+    Never updated or deleted through the API. The subject ids are plain integers, not
+    foreign keys: an approval is an audit record and outlives a deleted model (ids are
+    never reused, so the id still names what was judged).
+    """
+
+    __tablename__ = "approvals"
+    __table_args__ = (
+        CheckConstraint("verdict IN ('approved', 'rejected')", name="verdict"),
+        Index("ix_approvals_model_id_id", "model_id", "id"),
+        _AUTOINC,
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    model_id: Mapped[int] = mapped_column(Integer)
+    measurement_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    controller_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    baseline_model_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    policy_name: Mapped[str] = mapped_column(String(200))
+    policy_sha256: Mapped[str] = mapped_column(String(64), index=True)
+    policy: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    verdict: Mapped[str] = mapped_column(String(16))
+    checks: Mapped[list[dict[str, Any]]] = mapped_column(JSONType)
+    subject: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    engine_version: Mapped[str] = mapped_column(String(64))
+    duration_ms: Mapped[float] = mapped_column(Float)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)

@@ -1,0 +1,1 @@
+"""Approvals: CI model-approval verdicts, stored append-only (issue 12)."""
