@@ -62,6 +62,10 @@ class Settings(BaseSettings):
     )
     CORS_ORIGINS: list[str] = Field(default_factory=list, description="Origins allowed by CORS (dashboards).")
     LOG_LEVEL: Literal["debug", "info", "warning", "error"] = "info"
+    DASK_SCHEDULER: str = Field(
+        default="", description="Dask scheduler for jobs, e.g. tcp://host:8786; empty: an in-process cluster "
+        "(worker threads in the server process, nothing to start)."
+    )
 
     @model_validator(mode="after")
     def _check(self) -> Settings:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -37,7 +38,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
-TOUR_TIMEOUT_S = 240.0
+TOUR_TIMEOUT_S = 300.0  # about 45 s on a quiet 2-core machine; a safety limit, not a goal
 MARKER = "@@hilstab-tour-step-{}@@"
 MARKER_RE = re.compile(r"\n?@@hilstab-tour-step-\d+@@ ([0-9.]+)\n")
 EXPECT_OWN_LINE = re.compile(r"^\s*# =>\s?(.*)$")
@@ -198,22 +199,32 @@ class TourRun:
     outputs: list[str]  # per step; the last one is partial when the run stopped early
     seconds: float
     step_seconds: list[float]  # of the steps that finished
+    timed_out: bool = False
 
 
 def run_tour(steps: list[Step], cwd: Path, env: dict[str, str], timeout_s: float = TOUR_TIMEOUT_S) -> TourRun:
     script = cwd.parent / "tour.sh"
     script.write_text(script_of(steps))
     t0, t0_wall = time.monotonic(), time.time()
-    proc = subprocess.run(
+    # a session of its own, so that on a timeout the whole group (bash and the hilstab or
+    # curl it is waiting for) is killed, and what it printed so far is still reported
+    proc = subprocess.Popen(
         ["bash", str(script)], cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        stdin=subprocess.DEVNULL, timeout=timeout_s, check=False,
+        stdin=subprocess.DEVNULL, start_new_session=True,
     )
+    timed_out = False
+    try:
+        raw, _ = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        timed_out = True
+        os.killpg(proc.pid, signal.SIGKILL)
+        raw, _ = proc.communicate()
     seconds = time.monotonic() - t0
-    text = proc.stdout.decode("utf-8", errors="replace")
+    text = raw.decode("utf-8", errors="replace")
     parts = MARKER_RE.split(text)  # [out0, time0, out1, time1, ..., rest]
     ends = [float(x) for x in parts[1::2]]
     step_seconds = [b - a for a, b in zip([t0_wall, *ends], ends, strict=False)]
-    return TourRun(proc.returncode, parts[0::2], seconds, step_seconds)
+    return TourRun(proc.returncode, parts[0::2], seconds, step_seconds, timed_out)
 
 
 def failures(steps: list[Step], run: TourRun) -> list[str]:
@@ -226,7 +237,9 @@ def failures(steps: list[Step], run: TourRun) -> list[str]:
             problems.append(_describe(steps[k], run.outputs[k], f"expected a line matching\n    {miss}"))
     if run.returncode != 0:
         k = min(done, len(steps) - 1)
-        problems.append(_describe(steps[k], run.outputs[done], f"the step failed (bash exit {run.returncode})"))
+        what = (f"the tour did not finish in {run.seconds:.0f} s; it was running this step" if run.timed_out
+                else f"the step failed (bash exit {run.returncode})")
+        problems.append(_describe(steps[k], run.outputs[done], what))
     elif done != len(steps):
         problems.append(f"the tour stopped after {done} of {len(steps)} steps without an error")
     return problems
@@ -306,6 +319,11 @@ def test_the_runner_reports_a_wrong_expectation_and_a_failing_command(tmp_path: 
     run = run_tour(steps, tmp_path / "cwd", env, timeout_s=30)
     problems = failures(steps, run)
     assert run.returncode != 0 and len(problems) == 1 and "failed" in problems[0] and "false | cat" in problems[0]
+    steps = steps_of(Block("demo", 1, ["echo start   # => start", "sleep 30; echo late"]))
+    run = run_tour(steps, tmp_path / "cwd", env, timeout_s=1)
+    problems = failures(steps, run)
+    assert run.timed_out and run.seconds < 10 and len(problems) == 1
+    assert "did not finish" in problems[0] and "sleep 30" in problems[0]
 
 
 # ---------------------------------------------------------------- the live tour
@@ -379,6 +397,48 @@ def _git_status() -> set[str] | None:
     return {line[3:] for line in out.splitlines()}
 
 
+def tour_text(readme_text: str) -> str:
+    """The README from ``## Tour`` up to the next level-2 heading."""
+    start = readme_text.index("## Tour")
+    end = readme_text.find("\n## ", start + 1)
+    return readme_text[start:] if end < 0 else readme_text[start:end]
+
+
+def run_checked(steps: list[Step], tmp_path: Path, env: dict[str, str], named: set[str]) -> tuple[TourRun, list[str]]:
+    """Run the steps from a stand-in checkout; the run and every problem found.
+
+    ``named``: file names the tour's text mentions; one of them appearing in the real
+    checkout's ``git status`` during the run is a write by the tour (other new files there
+    are somebody else's work and are not the tour's to answer for).
+    """
+    checkout = tmp_path / "checkout"
+    links = _stand_in_checkout(checkout)
+    (tmp_path / "tmp").mkdir(exist_ok=True)
+    env = {**env, "TMPDIR": str(tmp_path / "tmp")}
+    before = _git_status()
+    run = run_tour(steps, checkout, env)
+    after = _git_status()
+    problems = failures(steps, run)
+    written = sorted(p.name for p in checkout.iterdir() if p.name not in links)
+    if written:
+        problems.append(f"the tour wrote into the checkout: {written}")
+    if before is not None and after is not None:
+        new = sorted(p for p in after - before if Path(p.rstrip("/")).name in named)
+        if new:
+            problems.append(f"the tour wrote into the checkout: {new}")
+    return run, problems
+
+
+def test_a_write_into_the_checkout_is_found(tmp_path: Path) -> None:
+    if shutil.which("bash") is None:
+        pytest.skip("bash is not installed")
+    steps = steps_of(Block("demo", 1, ["echo {} > built.json", 'cd "$(mktemp -d)"', "echo {} > fine.json"]))
+    run, problems = run_checked(steps, tmp_path, {"PATH": os.environ["PATH"]}, set())
+    assert run.returncode == 0
+    assert problems == ["the tour wrote into the checkout: ['built.json']"]
+
+
+@pytest.mark.timeout(TOUR_TIMEOUT_S + 120)
 def test_the_readme_tour_runs_as_written(live_server: str, tmp_path: Path) -> None:
     missing = [tool for tool in ("bash", "curl", "jq") if shutil.which(tool) is None]
     if missing:
@@ -388,29 +448,13 @@ def test_the_readme_tour_runs_as_written(live_server: str, tmp_path: Path) -> No
         pytest.skip(msg)
     text = README.read_text()
     steps = [s for b in tour_blocks(text) for s in steps_of(b)]
-    checkout = tmp_path / "checkout"
-    links = _stand_in_checkout(checkout)
-    (tmp_path / "tmp").mkdir()
     env = {k: v for k, v in os.environ.items() if not k.startswith("HILSTAB_")}
     env.update(
         HILSTAB_URL=live_server,
-        TMPDIR=str(tmp_path / "tmp"),
         PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
     )
-    before = _git_status()
-    run = run_tour(steps, checkout, env)
-    after = _git_status()
-    problems = failures(steps, run)
-    written = sorted(p.name for p in checkout.iterdir() if p.name not in links)
-    if written:
-        problems.append(f"the tour wrote into the checkout: {written}")
-    if before is not None and after is not None:
-        tour = text[text.index("## Tour"):]
-        tour = tour[: tour.find("\n## ", 1) if "\n## " in tour[1:] else len(tour)]
-        tour_words = set(re.findall(r"[\w.-]+", tour))
-        new = sorted(p for p in after - before if Path(p.rstrip("/")).name in tour_words)
-        if new:
-            problems.append(f"the tour wrote into the checkout: {new}")
+    named = set(re.findall(r"[\w.-]+", tour_text(text)))
+    run, problems = run_checked(steps, tmp_path, env, named)
     slowest = sorted(zip(run.step_seconds, steps, strict=False), key=lambda x: -x[0])[:5]
     timing = ", ".join(f"README.md:{st.line} {s:.1f} s" for s, st in slowest)
     print(f"README tour: {len(steps)} steps in {run.seconds:.1f} s; slowest: {timing}")

@@ -60,6 +60,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             revision = migrate.check_schema(engine, auto_upgrade=settings.AUTO_UPGRADE)
             application.state.schema_revision = revision
+            from app.domains.jobs.service import interrupt_unfinished
+
+            interrupt_unfinished(sessionmaker)  # jobs a stopped server left running (issue 14)
             if settings.SEED_ON_START:
                 from app.domains.models.seed import seed_reference_models
 
@@ -69,6 +72,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                     log.info("imported reference models: %s", ", ".join(created))
             yield
         finally:
+            from app.domains.jobs.service import shutdown as stop_jobs
+
+            stop_jobs(application.state)
             engine.dispose()
             if blas is not None:
                 blas.restore_original_limits()

@@ -13,6 +13,7 @@ from app.domains.approvals.endpoints import router as approvals_router
 from app.domains.diagnosis.endpoints import router as diagnosis_router
 from app.domains.exports.endpoints import router as exports_router
 from app.domains.identification.endpoints import router as identification_router
+from app.domains.jobs.endpoints import router as jobs_router
 from app.domains.measurements.endpoints import router as measurements_router
 from app.domains.models.endpoints import router as models_router
 from app.domains.reduction.endpoints import router as reduction_router
@@ -33,4 +34,5 @@ ROUTERS: list[APIRouter] = [
     exports_router,
     sessions_router,
     approvals_router,
+    jobs_router,
 ]

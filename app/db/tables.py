@@ -258,3 +258,42 @@ class Approval(Base):
     engine_version: Mapped[str] = mapped_column(String(64))
     duration_ms: Mapped[float] = mapped_column(Float)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+
+
+class Job(Base):
+    """A long analysis run in the background (issue 14): parameters, progress, outcome.
+
+    The answer itself is an :class:`AnalysisResult` (``analysis_id``), so an identical job
+    is answered from the store. ``model_id``/``rig_id`` are plain integers (the job is a
+    record of what was asked; the analysis row carries the foreign keys and goes with its
+    subject). ``cancel_reason`` is set when a cancellation was asked for (``"user"``) or the
+    server stopped under the job (``"shutdown"``).
+    """
+
+    __tablename__ = "jobs"
+    __table_args__ = (
+        CheckConstraint("status IN ('queued', 'running', 'done', 'failed', 'cancelled', 'interrupted')",
+                        name="status"),
+        Index("ix_jobs_status_kind", "status", "kind"),
+        _AUTOINC,
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    kind: Mapped[str] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(16), default="queued")
+    params: Mapped[dict[str, Any]] = mapped_column(JSONType)
+    request_hash: Mapped[str] = mapped_column(String(64), index=True)
+    model_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    rig_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    analysis_id: Mapped[int | None] = mapped_column(
+        ForeignKey("analysis_results.id", ondelete="SET NULL"), nullable=True, index=True
+    )
+    progress_done: Mapped[int] = mapped_column(Integer, default=0)
+    progress_total: Mapped[int] = mapped_column(Integer, default=0)
+    stage: Mapped[str] = mapped_column(String(32), default="queued")
+    error: Mapped[dict[str, Any] | None] = mapped_column(JSONType, nullable=True)
+    cancel_reason: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
