@@ -16,7 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from app.engine.core.fdata import FrequencyData, from_dict, read_measurement
+from app.engine.core.jsonable import plain
 from app.engine.core.statespace import StateSpace
+from app.engine.structure.rig import RigDescription, list_presets, load_preset
 
 EXIT_OK = 0
 EXIT_CHECK_FAILED = 1
@@ -151,12 +153,30 @@ def load_rig_description(args: argparse.Namespace) -> RigDescription:
     return RigDescription.from_dict(doc)
 
 
+def add_rig_source(parser: argparse.ArgumentParser) -> None:
+    """The rig verbs' source: a RIG.json argument or ``--preset NAME`` (one of them)."""
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("rig", nargs="?", metavar="RIG.json", help="rig description file ('-' for stdin)")
+    src.add_argument("--preset", help=f"a shipped preset ({', '.join(p['name'] for p in list_presets())})")
+
+
+def load_rig_description(args: argparse.Namespace) -> RigDescription:
+    """The rig named by ``--preset`` or read from the RIG.json argument (the rig verbs share it)."""
+    if args.preset is not None:
+        return load_preset(args.preset)
+    doc = read_json(args.rig)
+    if not isinstance(doc, Mapping):
+        raise CliError(f"{args.rig}: a rig file holds a JSON object (materials, segments, actuators, sensors)")
+    return RigDescription.from_dict(doc)
+
+
 def add_json_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON (the API's shape)")
 
 
 def print_json(result: Any) -> None:
-    sys.stdout.write(json.dumps(result, allow_nan=False) + "\n")
+    """``result`` as one line of JSON, through the engine's one JSON policy (a NaN is refused, exit 2)."""
+    sys.stdout.write(json.dumps(plain(result), allow_nan=False) + "\n")
 
 
 def emit(result: Mapping[str, Any], as_json: bool, human: Callable[[Mapping[str, Any]], str]) -> None:

@@ -13,10 +13,19 @@ import argparse
 from collections.abc import Mapping
 from typing import Any
 
-from app.cli.common import EXIT_OK, CliError, add_json_flag, emit, load_model_file, read_json, table
+from app.cli.common import (
+    EXIT_OK,
+    add_json_flag,
+    add_rig_source,
+    emit,
+    load_model_file,
+    load_rig_description,
+    table,
+)
+from app.cli.stability import register_rig_verbs
 from app.engine.structure.modal import METHODS
 from app.engine.structure.modal import reduce as engine_reduce
-from app.engine.structure.rig import RigDescription, build_rig, list_presets, load_preset
+from app.engine.structure.rig import build_rig
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -27,15 +36,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "build", help="build a rig's closed-loop model (eq. 5.9)",
         description="Validate a rig description (the POST /api/v1/rigs body, SI units) or a shipped preset, "
         "build the closed loop and print states, natural frequencies, named modes and (with --json) the model.")
-    src = b.add_mutually_exclusive_group(required=True)
-    src.add_argument("rig", nargs="?", metavar="RIG.json", help="rig description file ('-' for stdin)")
-    src.add_argument("--preset", help=f"a shipped preset ({', '.join(p['name'] for p in list_presets())})")
+    add_rig_source(b)
     b.add_argument("--name", help="name of the model in the output (default: '<rig name> FE')")
     add_json_flag(b)
     b.set_defaults(func=cmd_rig_build)
-    from app.cli.stability import register_rig_verbs  # issue 4: rig root-locus, rig pd-optimum
-
-    register_rig_verbs(verbs)
+    register_rig_verbs(verbs)  # rig root-locus, rig pd-optimum
 
     r = subparsers.add_parser(
         "reduce", help="reduce a model to the modes inside a frequency radius",
@@ -44,22 +49,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "the error of each channel against the full model inside the band.")
     r.add_argument("model", metavar="MODEL.json", help="model file ('-' for stdin)")
     r.add_argument("--radius", type=float, default=700.0, help="keep |lambda| <= radius, rad/s (default 700)")
-    r.add_argument("--method", choices=list(METHODS), default="modal")
+    r.add_argument("--method", choices=list(METHODS), default="modal",
+                   help="modal: modal truncation (eq. 5.12); modal_dc: truncation with the static (DC) correction of the "
+                   "dropped modes; balanced: balanced truncation (default modal)")
     r.add_argument("--states-as-outputs", metavar="Y1,Y2,..", help="outputs to become the states, comma-separated")
     r.add_argument("--band", type=float, help="band of the error report, rad/s (default: the radius)")
     r.add_argument("--name", default="reduced", help="name of the model in the output")
     add_json_flag(r)
     r.set_defaults(func=cmd_reduce)
-
-
-def load_rig_description(args: argparse.Namespace) -> RigDescription:
-    """The rig named by ``--preset`` or read from the RIG.json argument (the rig verbs share it)."""
-    if args.preset is not None:
-        return load_preset(args.preset)
-    doc = read_json(args.rig)
-    if not isinstance(doc, Mapping):
-        raise CliError(f"{args.rig}: a rig file holds a JSON object (materials, segments, actuators, sensors)")
-    return RigDescription.from_dict(doc)
 
 
 def build_result(args: argparse.Namespace) -> dict[str, Any]:

@@ -6,7 +6,8 @@ With ``--json`` each prints the API's answer without the ``analysis`` metadata:
 ``lobes`` that of ``POST /api/v1/models/{id}/stability``, ``root-locus`` that of
 ``/models/{id}/root-locus``, ``rig root-locus`` and ``rig pd-optimum`` those of
 ``/rigs/{id}/root-locus`` and ``/rigs/{id}/pd-optimum``; ``bmax`` prints the b_max part.
-Requests are validated by the same pydantic models as the API.
+They call the same engine functions as the API (:mod:`app.engine.stability.analysis`),
+which validate the parameters and name the one at fault.
 """
 
 from __future__ import annotations
@@ -15,25 +16,26 @@ import argparse
 from collections.abc import Mapping
 from typing import Any
 
-from pydantic import BaseModel, ValidationError
-
 from app.cli import figures
-from app.cli.common import EXIT_OK, CliError, add_json_flag, emit, load_model_file, table
-from app.cli.rig import load_rig_description
-from app.domains.analyses.stability_schemas import (
-    PDOptimumRequest,
-    RigRootLocusRequest,
-    RootLocusRequest,
-    StabilityRequest,
+from app.cli.common import (
+    EXIT_OK,
+    CliError,
+    add_json_flag,
+    add_rig_source,
+    emit,
+    load_model_file,
+    load_rig_description,
+    table,
 )
-from app.domains.analyses.stability_service import (
-    model_root_locus_result,
-    pd_optimum_result,
-    rig_root_locus_result,
-    stability_result,
+from app.engine.stability.analysis import (
+    MillingSpec,
+    model_root_locus_analysis,
+    pd_optimum_analysis,
+    rig_root_locus_analysis,
+    stability_analysis,
 )
 from app.engine.stability.bmax import b_max, cutting_coefficient_to_model_units
-from app.engine.structure.rig import build_rig, list_presets
+from app.engine.structure.rig import RigModel, build_rig
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -76,9 +78,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     r.add_argument("model", metavar="MODEL.json", help="model file ('-' for stdin)")
     r.add_argument("--input", required=True, help="loop input u")
     r.add_argument("--output", required=True, help="loop output y")
-    r.add_argument("--gain-min", type=float, default=0.0)
-    r.add_argument("--gain-max", type=float, default=1.0)
-    r.add_argument("--points", type=int, default=200)
+    r.add_argument("--gain-min", type=float, default=0.0, help="lowest gain k, in the output's unit per input unit "
+                   "(default 0)")
+    r.add_argument("--gain-max", type=float, default=1.0, help="highest gain k (default 1)")
+    r.add_argument("--points", type=int, default=200,
+                   help="linearly spaced gains; refinement inserts more where poles move fast (default 200)")
     r.add_argument("--radius", type=float, help="only branches within this distance of the origin, rad/s")
     add_json_flag(r)
     figures.add_plot_flag(r)
@@ -91,10 +95,11 @@ def register_rig_verbs(verbs: argparse._SubParsersAction[argparse.ArgumentParser
         "root-locus", help="root locus over the PD derivative gain K_D (Fig. 5.8)",
         description="Closed-loop poles of the rig over K_D of actuator 1 (eqs. 5.7-5.9), the tool bending and "
         "pitching branches labelled, open-loop poles and zeros.")
-    _rig_source(rl)
+    add_rig_source(rl)
     rl.add_argument("--kd-min", type=float, default=0.0, help="N s/m (default 0)")
     rl.add_argument("--kd-max", type=float, help="N s/m (default 5 x the base K_D)")
-    rl.add_argument("--points", type=int, default=200)
+    rl.add_argument("--points", type=int, default=200,
+                    help="linearly spaced K_D values; refinement inserts more (default 200)")
     rl.add_argument("--radius", type=float, default=5000.0, help="branches within this radius, rad/s (5000)")
     add_json_flag(rl)
     figures.add_plot_flag(rl)
@@ -104,7 +109,7 @@ def register_rig_verbs(verbs: argparse._SubParsersAction[argparse.ArgumentParser
         "pd-optimum", help="K_D of maximal tool-mode damping, b_max there and at the base design",
         description="Optimal-damping K_D (bounded optimisation on the tracked tool branch), b_max at it and at "
         "the base K_D, the K_D maximising b_max, and the curves over K_D (section 5.3).")
-    _rig_source(pd)
+    add_rig_source(pd)
     pd.add_argument("--kd-min", type=float, help="N s/m (default 2 %% of the base K_D)")
     pd.add_argument("--kd-max", type=float, help="N s/m (default 5 x the base K_D)")
     pd.add_argument("--points", type=int, default=41, help="K_D grid of the curves (default 41)")
@@ -118,32 +123,17 @@ def _channel_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--input", default="w", help="input (default w)")
 
 
-def _rig_source(p: argparse.ArgumentParser) -> None:
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("rig", nargs="?", metavar="RIG.json", help="rig description file ('-' for stdin)")
-    src.add_argument("--preset", help=f"a shipped preset ({', '.join(x['name'] for x in list_presets())})")
-
-
-def _request(cls: type[BaseModel], **fields: Any) -> Any:
-    try:
-        return cls(**{k: v for k, v in fields.items() if v is not None})
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(x) for x in err.get("loc", ()))
-        raise CliError(f"{where}: {err.get('msg')}") from None
-
-
-def _rig(args: argparse.Namespace) -> Any:
+def _rig(args: argparse.Namespace) -> RigModel:
     return build_rig(load_rig_description(args))
 
 
-def _channel(text: str | None) -> dict[str, str] | None:
+def _channel(text: str | None) -> tuple[str, str] | None:
     if text is None:
         return None
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 2 or not all(parts):
         raise CliError(f"a channel is OUTPUT,INPUT, not {text!r}")
-    return {"output": parts[0], "input": parts[1]}
+    return parts[0], parts[1]
 
 
 def cmd_bmax(args: argparse.Namespace) -> int:
@@ -177,13 +167,12 @@ def cmd_lobes(args: argparse.Namespace) -> int:
     if args.milling_teeth is not None:
         if args.kt is None:
             raise CliError("milling lobes need --kt (N/mm^2)")
-        milling = {"teeth": args.milling_teeth, "K_t_N_per_mm2": args.kt, "K_r": args.kr,
-                   "radial_immersion": args.immersion, "mode": args.mode, "y_channel": _channel(args.y_channel)}
-        milling = {k: v for k, v in milling.items() if v is not None}
-    body = _request(StabilityRequest, output=args.output, input=args.input,
-                    cutting_coefficient_N_per_mm2=args.cutting_coefficient, teeth=args.teeth, lobes=args.lobes,
-                    spindle_speed_rpm=speeds, envelope_points=args.points, milling=milling)
-    result = stability_result(sys_, body)
+        milling = MillingSpec(args.milling_teeth, args.kt, args.kr, args.immersion, args.mode,
+                              y_channel=_channel(args.y_channel))
+    if args.cutting_coefficient is not None and not args.cutting_coefficient > 0:
+        raise CliError("--cutting-coefficient must be > 0")
+    result = stability_analysis(sys_, args.output, args.input, args.cutting_coefficient, args.teeth, args.lobes,
+                                speeds, args.points, milling)
 
     def human(r: Mapping[str, Any]) -> str:
         rows = [[lobe["k"], min(lobe["spindle_speed_rpm"]), max(lobe["spindle_speed_rpm"]), min(lobe["b_lim"])]
@@ -215,9 +204,8 @@ def _locus_human(r: Mapping[str, Any]) -> str:
 
 def cmd_root_locus(args: argparse.Namespace) -> int:
     sys_ = load_model_file(args.model)
-    body = _request(RootLocusRequest, input=args.input, output=args.output, gain_min=args.gain_min,
-                    gain_max=args.gain_max, points=args.points, radius_rad_s=args.radius)
-    result = model_root_locus_result(sys_, body)
+    result = model_root_locus_analysis(sys_, args.input, args.output, args.gain_min, args.gain_max, args.points,
+                                       args.radius)
     emit(result, args.json, _locus_human)
     if args.plot:
         figures.save(figures.root_locus(result, f"root locus u = -k y ({args.input} from {args.output})"), args.plot)
@@ -225,9 +213,7 @@ def cmd_root_locus(args: argparse.Namespace) -> int:
 
 
 def cmd_rig_root_locus(args: argparse.Namespace) -> int:
-    body = _request(RigRootLocusRequest, kd_min=args.kd_min, kd_max=args.kd_max, points=args.points,
-                    radius_rad_s=args.radius)
-    result = rig_root_locus_result(_rig(args), body)
+    result = rig_root_locus_analysis(_rig(args), args.kd_min, args.kd_max, args.points, args.radius)
     emit(result, args.json, _locus_human)
     if args.plot:
         figures.save(figures.root_locus(result, "rig root locus over K_D"), args.plot)
@@ -235,9 +221,7 @@ def cmd_rig_root_locus(args: argparse.Namespace) -> int:
 
 
 def cmd_rig_pd_optimum(args: argparse.Namespace) -> int:
-    body = _request(PDOptimumRequest, kd_min=args.kd_min, kd_max=args.kd_max, points=args.points,
-                    output=args.output, input=args.input)
-    result = pd_optimum_result(_rig(args), body)
+    result = pd_optimum_analysis(_rig(args), args.kd_min, args.kd_max, args.points, args.output, args.input)
 
     def human(r: Mapping[str, Any]) -> str:
         pub = r["published"]

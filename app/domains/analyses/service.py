@@ -16,21 +16,20 @@ Subjects are immutable once stored (models, measurements and controllers have no
 rigs are versioned), so a stored result cannot go stale; deleting a subject deletes its
 results. Engine errors raised by ``compute`` propagate (422) and nothing is stored; NaN or
 infinity in the request or in the result is refused with a 422 ``NonFiniteValue`` (the
-request's naming the field path) before anything is stored.
+request's naming the field path) before anything is stored: the one JSON policy of
+:mod:`app.engine.core.jsonable` (``plain``), which the CLI's ``--json`` follows too.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from datetime import datetime
 from typing import Any
 
-import numpy as np
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -42,6 +41,7 @@ from app.domains.analyses.schemas import AnalysisDetail, AnalysisList, AnalysisM
 from app.domains.kit.pages import check_limit
 from app.engine import ENGINE_VERSION
 from app.engine.core.errors import NonFiniteError
+from app.engine.core.jsonable import plain
 
 
 @dataclass(frozen=True)
@@ -71,34 +71,6 @@ class StoredAnalysis:
             analysis_id=self.id, cached=self.cached, duration_ms=self.duration_ms,
             engine_version=self.engine_version, created_at=self.created_at,
         ).model_dump(mode="json")
-
-
-def plain(value: Any, path: str = "") -> Any:
-    """JSON-ready plain types: numpy scalars and arrays, tuples become lists/floats/ints.
-
-    Raises NonFiniteError (422) for NaN or infinity, naming the path (``"spindle_speed_rpm[1]"``):
-    a stored request or result must hold finite, verified numbers.
-    """
-    if isinstance(value, Mapping):
-        return {str(k): plain(v, f"{path}.{k}" if path else str(k)) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [plain(v, f"{path}[{i}]") for i, v in enumerate(value)]
-    if isinstance(value, np.ndarray):
-        return plain(value.tolist(), path)
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        f = float(value)
-        if not math.isfinite(f):
-            raise NonFiniteError(f"{path or 'value'} is {f}; numbers must be finite", field=path or None)
-        return f
-    if isinstance(value, (np.complexfloating, complex)):
-        raise TypeError("complex numbers must be split into real and imag before storing")
-    if value is None or isinstance(value, str):
-        return value
-    raise TypeError(f"cannot store a {type(value).__name__} in an analysis")
 
 
 def canonical_json(value: Any) -> str:

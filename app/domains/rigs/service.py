@@ -42,14 +42,9 @@ def get_row(session: Session, rig_id: int, field: str = "id") -> Rig:
     return RIGS.get_or_404(session, rig_id, field)
 
 
-def n_states_of(desc: RigDescription) -> int:
-    """States the closed loop will have, counted without building it."""
-    dofs = 2 * (sum(s.elements for s in desc.segments) + 1) - (2 if desc.support.type == "clamped" else 0)
-    return 2 * dofs + sum(1 for a in desc.actuators if a.tau_D_s > 0)
-
-
 def check_size(desc: RigDescription, settings: Settings) -> None:
-    n = n_states_of(desc)
+    """413 before any numerics for a rig whose model would exceed ``HILSTAB_MAX_STATES``."""
+    n = desc.n_states()
     if n > settings.MAX_STATES:
         raise PayloadTooLargeError(
             f"the rig's model would have {n} states; this server builds at most {settings.MAX_STATES} "
@@ -58,6 +53,13 @@ def check_size(desc: RigDescription, settings: Settings) -> None:
 
 def description_of(row: Rig) -> RigDescription:
     return RigDescription.from_dict(row.document)
+
+
+def checked_description(session: Session, rig_id: int, settings: Settings) -> RigDescription:
+    """The description of stored rig ``rig_id`` (404 if unknown), within the server's size limit (413)."""
+    desc = description_of(get_row(session, rig_id))
+    check_size(desc, settings)
+    return desc
 
 
 def summary(session: Session, row: Rig) -> RigSummary:
@@ -100,10 +102,7 @@ def list_page(session: Session, settings: Settings, *, name: str | None, all_ver
 
 
 def _built(session: Session, rig_id: int, settings: Settings) -> tuple[Rig, RigModel]:
-    row = get_row(session, rig_id)
-    desc = description_of(row)
-    check_size(desc, settings)
-    return row, build_rig(desc)
+    return get_row(session, rig_id), build_rig(checked_description(session, rig_id, settings))
 
 
 def build(session: Session, rig_id: int, settings: Settings) -> BuildRead:
@@ -147,8 +146,7 @@ def modes(session: Session, rig_id: int, count: int, settings: Settings) -> Mode
 def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: Settings) -> CalibrateRead:
     """Fit the listed parameters to the targets; store the result as a new version of the rig."""
     row = get_row(session, rig_id)
-    desc = description_of(row)
-    check_size(desc, settings)
+    desc = checked_description(session, rig_id, settings)
     result = engine_calibrate(desc, body.targets, body.parameters, regularisation=body.regularisation,
                               max_evaluations=body.max_evaluations)
     out = result.to_dict()

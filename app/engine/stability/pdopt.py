@@ -254,6 +254,34 @@ def _zeta(p: complex) -> float:
     return float(-p.real / abs(p))
 
 
+#: Default K_D range as multiples of the rig's base K_D: 2 % to 5 x (section 5.3, Fig. 5.8).
+KD_MIN_FRACTION = 0.02
+KD_MAX_FACTOR = 5.0
+#: Largest K_D accepted, N s/m, and the narrowest range resolved.
+KD_LIMIT_Ns_per_m = 1e12
+KD_MIN_SPAN_Ns_per_m = 1e-6
+
+
+def kd_range(rig: Any, kd_min: float | None = None, kd_max: float | None = None) -> tuple[float, float]:
+    """The K_D range (N s/m) of a PD study of ``rig``: the given ends, or 2 % and 5 x its base K_D.
+
+    The PD optimum and the rig root locus share it, so their defaults cannot drift apart.
+
+    Raises
+    ------
+    InvalidParameterError
+        Unless 0 <= kd_min < kd_max <= 1e12 N s/m, at least 1e-6 apart (field ``kd_max``).
+    """
+    base = float(rig.kd_base_Ns_per_m or 0.0)
+    lo = KD_MIN_FRACTION * base if kd_min is None else float(kd_min)
+    hi = KD_MAX_FACTOR * base if kd_max is None else float(kd_max)
+    if (not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or not hi - lo >= KD_MIN_SPAN_Ns_per_m
+            or hi > KD_LIMIT_Ns_per_m):
+        raise InvalidParameterError("need 0 <= kd_min < kd_max <= 1e12 N s/m, at least 1e-6 apart",
+                                    field="kd_max")
+    return lo, hi
+
+
 def pd_optimum(
     rig: Any,
     kd_min: float | None = None,
@@ -303,11 +331,7 @@ def _pd_optimum(
     kd_base = float(rig.kd_base_Ns_per_m)
     if not 3 <= points <= 2001:
         raise InvalidParameterError("points must be between 3 and 2001", field="points")
-    lo = 0.02 * kd_base if kd_min is None else float(kd_min)
-    hi = 5.0 * kd_base if kd_max is None else float(kd_max)
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0 or not hi - lo >= 1e-6 or hi > 1e12:
-        raise InvalidParameterError("need 0 <= kd_min < kd_max <= 1e12 N s/m, at least 1e-6 apart",
-                                    field="kd_max")
+    lo, hi = kd_range(rig, kd_min, kd_max)
     fac = rank_one_factor(A1)
     if fac is None:
         raise InvalidParameterError("K_D does not enter the closed loop as a rank-one term", field="actuators[0]")

@@ -32,7 +32,7 @@ from __future__ import annotations
 import copy
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any
@@ -121,6 +121,29 @@ def _list(value: Mapping[str, Any], key: str, path: str, *, min_len: int = 0) ->
     return v
 
 
+def _header(d: Mapping[str, Any]) -> tuple[str, str, list[Any]]:
+    """Units (SI only), name, description and assumptions of a rig document."""
+    units = d.get("units", SI_UNITS)
+    if not isinstance(units, Mapping) or dict(units) != SI_UNITS:
+        raise RigDescriptionError(
+            f"rig descriptions are in SI units {SI_UNITS}; convert lengths to m", field="units"
+        )
+    name = _str(d, "name", "", default="rig")
+    description = d.get("description", "")
+    if not isinstance(description, str):
+        raise RigDescriptionError("description must be a string", field="description")
+    assumptions = _list(d, "assumptions", "")
+    if not all(isinstance(a, str) for a in assumptions):
+        raise RigDescriptionError("assumptions must be a list of strings", field="assumptions")
+    return name, description, assumptions
+
+
+def _unique(names: Sequence[str], message: str, field: str) -> None:
+    for i, nm in enumerate(names):
+        if nm in names[:i]:
+            raise RigDescriptionError(message.format(nm), field=field.format(i))
+
+
 # --------------------------------------------------------------------------- description
 
 
@@ -131,6 +154,13 @@ class Material:
     name: str
     E_Pa: float
     density_kg_per_m3: float
+
+    @classmethod
+    def parse(cls, name: str, raw: Any) -> Material:
+        p = f"materials.{name}"
+        m = _obj(raw, p)
+        _keys(m, p, ["E_Pa", "density_kg_per_m3", "note"])
+        return cls(str(name), _num(m, "E_Pa", p, positive=True), _num(m, "density_kg_per_m3", p, positive=True))
 
     def to_dict(self) -> dict[str, Any]:
         return {"E_Pa": self.E_Pa, "density_kg_per_m3": self.density_kg_per_m3}
@@ -165,6 +195,16 @@ class Section:
         t, w = (self.b_m, self.h_m) if self.bending_side == "b" else (self.h_m, self.b_m)
         return w * t**3 / 12.0
 
+    @classmethod
+    def parse(cls, raw: Any, path: str) -> Section:
+        sec = _obj(raw, path)
+        if "area_m2" in sec or "I_m4" in sec:
+            _keys(sec, path, ["area_m2", "I_m4"])
+            return cls(area_m2=_num(sec, "area_m2", path, positive=True), I_m4=_num(sec, "I_m4", path, positive=True))
+        _keys(sec, path, ["b_m", "h_m", "bending_side"])
+        return cls(b_m=_num(sec, "b_m", path, positive=True), h_m=_num(sec, "h_m", path, positive=True),
+                   bending_side=_str(sec, "bending_side", path, choices=("b", "h")))
+
     def to_dict(self) -> dict[str, Any]:
         if self.area_m2 is not None:
             return {"area_m2": self.area_m2, "I_m4": self.I_m4}
@@ -182,6 +222,26 @@ class Segment:
     material: str
     section: Section
 
+    @classmethod
+    def parse(cls, raw: Any, i: int, material_names: Sequence[str]) -> Segment:
+        """Segment ``i`` of the document (``segments[i]``), its material among ``material_names``."""
+        p = f"segments[{i}]"
+        s = _obj(raw, p)
+        _keys(s, p, ["part", "symbol", "length_m", "elements", "material", "section", "note"])
+        length = _num(s, "length_m", p, positive=True)
+        el = s.get("elements")
+        if (isinstance(el, bool) or not isinstance(el, int | float)
+                or (isinstance(el, float) and not el.is_integer()) or int(el) < 1):
+            raise RigDescriptionError(f"{p}.elements must be a positive whole number, got {el!r}",
+                                      field=f"{p}.elements")
+        mat = _str(s, "material", p)
+        if mat not in material_names:
+            raise RigDescriptionError(f"{p}.material {mat!r} is not among the materials {list(material_names)}",
+                                      field=f"{p}.material")
+        section = Section.parse(s.get("section"), f"{p}.section")
+        return cls(_str(s, "part", p, default=f"segment {i}"), _str(s, "symbol", p, default=f"s{i}"),
+                   length, int(el), mat, section)
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "part": self.part, "symbol": self.symbol, "length_m": self.length_m,
@@ -196,6 +256,32 @@ class Position:
     node: int | None = None
     distance_m: float | None = None
 
+    @classmethod
+    def parse(cls, raw: Any, pp: str, n_nodes: int, total_length_m: float, clamped: bool) -> Position:
+        """A position on a chain of ``n_nodes`` nodes and ``total_length_m``; never the clamped base."""
+        pos = _obj(raw, pp)
+        _keys(pos, pp, ["node", "distance_m"])
+        if ("node" in pos) == ("distance_m" in pos):
+            raise RigDescriptionError(f"{pp} needs exactly one of node or distance_m", field=pp)
+        if "node" in pos:
+            nd = pos["node"]
+            if isinstance(nd, bool) or not isinstance(nd, int) or not 1 <= nd <= n_nodes:
+                raise RigDescriptionError(
+                    f"{pp}.node {nd!r} is outside the structure (nodes 1 to {n_nodes})", field=f"{pp}.node")
+            at_base = nd == 1
+            result = cls(node=nd)
+        else:
+            x = _num(pos, "distance_m", pp)
+            if x < 0 or x > total_length_m * (1 + 1e-12):
+                raise RigDescriptionError(
+                    f"{pp}.distance_m = {x:g} m is outside the structure (0 to {total_length_m:.6g} m)",
+                    field=f"{pp}.distance_m")
+            at_base = x == 0
+            result = cls(distance_m=x)
+        if at_base and clamped:
+            raise RigDescriptionError(f"{pp} is the clamped base, which does not move", field=pp)
+        return result
+
     def to_dict(self) -> dict[str, Any]:
         return {"node": self.node} if self.node is not None else {"distance_m": self.distance_m}
 
@@ -207,6 +293,17 @@ class Support:
     type: str = "clamped"
     k_translational_N_per_m: float = 0.0
     k_rotational_Nm_per_rad: float = 0.0
+
+    @classmethod
+    def parse(cls, raw: Any) -> Support:
+        sup = _obj(raw, "support")
+        _keys(sup, "support", ["type", "k_translational_N_per_m", "k_rotational_Nm_per_rad"])
+        stype = _str(sup, "type", "support", default="clamped", choices=("clamped", "springs"))
+        if stype == "clamped":
+            return cls()
+        kt = _num(sup, "k_translational_N_per_m", "support", positive=True)
+        kr = _num(sup, "k_rotational_Nm_per_rad", "support", positive=True)
+        return cls("springs", kt, kr)
 
     def to_dict(self) -> dict[str, Any]:
         if self.type == "clamped":
@@ -231,6 +328,26 @@ class Damping:
     modes: tuple[tuple[int, float], ...] = ()
     other_zeta: float = 0.0
 
+    @classmethod
+    def parse(cls, raw: Any) -> Damping:
+        dm = _obj(raw, "damping")
+        dtype = _str(dm, "type", "damping", default="rayleigh", choices=("rayleigh", "modal"))
+        if dtype == "rayleigh":
+            _keys(dm, "damping", ["type", "alpha_per_s", "beta_s"])
+            return cls("rayleigh", _num(dm, "alpha_per_s", "damping", nonneg=True, default=0.0),
+                       _num(dm, "beta_s", "damping", nonneg=True, default=0.0))
+        _keys(dm, "damping", ["type", "modes", "other_zeta"])
+        pairs = []
+        for j, mz in enumerate(_list(dm, "modes", "damping")):
+            pp = f"damping.modes[{j}]"
+            mz = _obj(mz, pp)
+            _keys(mz, pp, ["mode", "zeta"])
+            mode = mz.get("mode")
+            if isinstance(mode, bool) or not isinstance(mode, int) or mode < 1:
+                raise RigDescriptionError(f"{pp}.mode must be a mode number >= 1", field=f"{pp}.mode")
+            pairs.append((mode, _num(mz, "zeta", pp, nonneg=True)))
+        return cls("modal", modes=tuple(pairs), other_zeta=_num(dm, "other_zeta", "damping", nonneg=True, default=0.0))
+
     def to_dict(self) -> dict[str, Any]:
         if self.type == "rayleigh":
             return {"type": "rayleigh", "alpha_per_s": self.alpha_per_s, "beta_s": self.beta_s}
@@ -253,6 +370,25 @@ class Actuator:
     kd_Ns_per_m: float
     tau_D_s: float
 
+    @classmethod
+    def parse(cls, raw: Any, i: int, position: Callable[[Any, str], Position]) -> Actuator:
+        """Actuator ``i`` (``actuators[i]``); ``position`` parses a position on the chain."""
+        p = f"actuators[{i}]"
+        a = _obj(raw, p)
+        _keys(a, p, ["name", "input", "position", "ks_N_per_m", "controller", "kp_N_per_m",
+                     "kd_Ns_per_m", "tau_D_s", "note"])
+        mode = _str(a, "controller", p, default="pd", choices=CONTROLLER_MODES)
+        need = mode == "pd"
+        return cls(
+            _str(a, "name", p, default=f"actuator {i + 1}"), _str(a, "input", p),
+            position(a.get("position"), f"{p}.position"),
+            _num(a, "ks_N_per_m", p, nonneg=True, default=None if need else 0.0),
+            mode,
+            _num(a, "kp_N_per_m", p, nonneg=True, default=None if need else 0.0),
+            _num(a, "kd_Ns_per_m", p, nonneg=True, default=None if need else 0.0),
+            _num(a, "tau_D_s", p, nonneg=True, default=0.0),
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "name": self.name, "input": self.input, "position": self.position.to_dict(),
@@ -268,6 +404,15 @@ class Sensor:
     output: str
     position: Position
     quantity: str
+
+    @classmethod
+    def parse(cls, raw: Any, i: int, position: Callable[[Any, str], Position]) -> Sensor:
+        """Sensor ``i`` (``sensors[i]``); ``position`` parses a position on the chain."""
+        p = f"sensors[{i}]"
+        s = _obj(raw, p)
+        _keys(s, p, ["output", "position", "quantity", "note"])
+        return cls(_str(s, "output", p), position(s.get("position"), f"{p}.position"),
+                   _str(s, "quantity", p, default="displacement", choices=SENSOR_QUANTITIES))
 
     def to_dict(self) -> dict[str, Any]:
         return {"output": self.output, "position": self.position.to_dict(), "quantity": self.quantity}
@@ -286,6 +431,29 @@ class ModeCriterion:
     base_parts: tuple[str, ...]
     tool_parts: tuple[str, ...]
     min_energy_share: float = 0.5
+
+    @classmethod
+    def parse(cls, raw: Any, parts: Sequence[str]) -> ModeCriterion:
+        """The criterion over the chain's ``parts`` (default: the first part is the base, the last the tool)."""
+        mc = _obj(raw, "mode_criterion")
+        _keys(mc, "mode_criterion", ["base_parts", "tool_parts", "min_energy_share"])
+        groups: dict[str, tuple[str, ...]] = {}
+        for key, default in (("base_parts", parts[0]), ("tool_parts", parts[-1])):
+            group = mc.get(key, [default])
+            if not isinstance(group, list | tuple) or not all(isinstance(g, str) for g in group):
+                raise RigDescriptionError(f"mode_criterion.{key} must be a list of part names, got {group!r}",
+                                          field=f"mode_criterion.{key}")
+            groups[key] = tuple(group)
+        for key, group in groups.items():
+            for j, g in enumerate(group):
+                if g not in parts:
+                    raise RigDescriptionError(f"mode_criterion.{key}[{j}] {g!r} is not a part of the chain",
+                                              field=f"mode_criterion.{key}[{j}]")
+        share = _num(mc, "min_energy_share", "mode_criterion", positive=True, default=0.5)
+        if share > 1:
+            raise RigDescriptionError("mode_criterion.min_energy_share must be in (0, 1]",
+                                      field="mode_criterion.min_energy_share")
+        return cls(groups["base_parts"], groups["tool_parts"], share)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -326,174 +494,39 @@ class RigDescription:
         d = _obj(doc, "")
         _keys(d, "", ["name", "description", "assumptions", "units", "materials", "segments", "support",
                       "damping", "actuators", "sensors", "mode_criterion"])
-        units = d.get("units", SI_UNITS)
-        if not isinstance(units, Mapping) or dict(units) != SI_UNITS:
-            raise RigDescriptionError(
-                f"rig descriptions are in SI units {SI_UNITS}; convert lengths to m", field="units"
-            )
-        name = _str(d, "name", "", default="rig")
-        description = d.get("description", "")
-        if not isinstance(description, str):
-            raise RigDescriptionError("description must be a string", field="description")
-        assumptions = _list(d, "assumptions", "")
-        if not all(isinstance(a, str) for a in assumptions):
-            raise RigDescriptionError("assumptions must be a list of strings", field="assumptions")
-
+        name, description, assumptions = _header(d)
         mats_raw = _obj(d.get("materials"), "materials")
         if not mats_raw:
             raise RigDescriptionError("materials needs at least one material", field="materials")
-        materials = []
-        for mname, m in mats_raw.items():
-            p = f"materials.{mname}"
-            m = _obj(m, p)
-            _keys(m, p, ["E_Pa", "density_kg_per_m3", "note"])
-            materials.append(Material(str(mname), _num(m, "E_Pa", p, positive=True),
-                                      _num(m, "density_kg_per_m3", p, positive=True)))
+        materials = [Material.parse(mname, m) for mname, m in mats_raw.items()]
         mat_names = [m.name for m in materials]
-
-        segments = []
-        for i, s in enumerate(_list(d, "segments", "", min_len=1)):
-            p = f"segments[{i}]"
-            s = _obj(s, p)
-            _keys(s, p, ["part", "symbol", "length_m", "elements", "material", "section", "note"])
-            length = _num(s, "length_m", p, positive=True)
-            el = s.get("elements")
-            if (isinstance(el, bool) or not isinstance(el, int | float)
-                    or (isinstance(el, float) and not el.is_integer()) or int(el) < 1):
-                raise RigDescriptionError(f"{p}.elements must be a positive whole number, got {el!r}",
-                                          field=f"{p}.elements")
-            mat = _str(s, "material", p)
-            if mat not in mat_names:
-                raise RigDescriptionError(f"{p}.material {mat!r} is not among the materials {mat_names}",
-                                          field=f"{p}.material")
-            sec = _obj(s.get("section"), f"{p}.section")
-            sp_ = f"{p}.section"
-            if "area_m2" in sec or "I_m4" in sec:
-                _keys(sec, sp_, ["area_m2", "I_m4"])
-                section = Section(area_m2=_num(sec, "area_m2", sp_, positive=True),
-                                  I_m4=_num(sec, "I_m4", sp_, positive=True))
-            else:
-                _keys(sec, sp_, ["b_m", "h_m", "bending_side"])
-                section = Section(b_m=_num(sec, "b_m", sp_, positive=True), h_m=_num(sec, "h_m", sp_, positive=True),
-                                  bending_side=_str(sec, "bending_side", sp_, choices=("b", "h")))
-            segments.append(Segment(_str(s, "part", p, default=f"segment {i}"), _str(s, "symbol", p, default=f"s{i}"),
-                                    length, int(el), mat, section))
-        total_length = sum(s.length_m for s in segments)
+        segments = [Segment.parse(s, i, mat_names) for i, s in enumerate(_list(d, "segments", "", min_len=1))]
+        support = Support.parse(d.get("support", {"type": "clamped"}))
+        damping = Damping.parse(d.get("damping", {"type": "rayleigh"}))
         n_nodes = sum(s.elements for s in segments) + 1
-
-        sup = _obj(d.get("support", {"type": "clamped"}), "support")
-        _keys(sup, "support", ["type", "k_translational_N_per_m", "k_rotational_Nm_per_rad"])
-        stype = _str(sup, "type", "support", default="clamped", choices=("clamped", "springs"))
-        if stype == "clamped":
-            support = Support()
-        else:
-            kt = _num(sup, "k_translational_N_per_m", "support", positive=True)
-            kr = _num(sup, "k_rotational_Nm_per_rad", "support", positive=True)
-            support = Support("springs", kt, kr)
-
-        dm = _obj(d.get("damping", {"type": "rayleigh"}), "damping")
-        dtype = _str(dm, "type", "damping", default="rayleigh", choices=("rayleigh", "modal"))
-        if dtype == "rayleigh":
-            _keys(dm, "damping", ["type", "alpha_per_s", "beta_s"])
-            damping = Damping("rayleigh", _num(dm, "alpha_per_s", "damping", nonneg=True, default=0.0),
-                              _num(dm, "beta_s", "damping", nonneg=True, default=0.0))
-        else:
-            _keys(dm, "damping", ["type", "modes", "other_zeta"])
-            pairs = []
-            for j, mz in enumerate(_list(dm, "modes", "damping")):
-                pp = f"damping.modes[{j}]"
-                mz = _obj(mz, pp)
-                _keys(mz, pp, ["mode", "zeta"])
-                mode = mz.get("mode")
-                if isinstance(mode, bool) or not isinstance(mode, int) or mode < 1:
-                    raise RigDescriptionError(f"{pp}.mode must be a mode number >= 1", field=f"{pp}.mode")
-                zeta = _num(mz, "zeta", pp, nonneg=True)
-                pairs.append((mode, zeta))
-            damping = Damping("modal", modes=tuple(pairs),
-                              other_zeta=_num(dm, "other_zeta", "damping", nonneg=True, default=0.0))
+        total_length = sum(s.length_m for s in segments)
 
         def position(raw: Any, pp: str) -> Position:
-            pos = _obj(raw, pp)
-            _keys(pos, pp, ["node", "distance_m"])
-            if ("node" in pos) == ("distance_m" in pos):
-                raise RigDescriptionError(f"{pp} needs exactly one of node or distance_m", field=pp)
-            if "node" in pos:
-                nd = pos["node"]
-                if isinstance(nd, bool) or not isinstance(nd, int) or not 1 <= nd <= n_nodes:
-                    raise RigDescriptionError(
-                        f"{pp}.node {nd!r} is outside the structure (nodes 1 to {n_nodes})", field=f"{pp}.node")
-                at_base = nd == 1
-                result = Position(node=nd)
-            else:
-                x = _num(pos, "distance_m", pp)
-                if x < 0 or x > total_length * (1 + 1e-12):
-                    raise RigDescriptionError(
-                        f"{pp}.distance_m = {x:g} m is outside the structure (0 to {total_length:.6g} m)",
-                        field=f"{pp}.distance_m")
-                at_base = x == 0
-                result = Position(distance_m=x)
-            if at_base and support.type == "clamped":
-                raise RigDescriptionError(f"{pp} is the clamped base, which does not move", field=pp)
-            return result
+            return Position.parse(raw, pp, n_nodes, total_length, support.type == "clamped")
 
-        actuators = []
-        for i, a in enumerate(_list(d, "actuators", "")):
-            p = f"actuators[{i}]"
-            a = _obj(a, p)
-            _keys(a, p, ["name", "input", "position", "ks_N_per_m", "controller", "kp_N_per_m",
-                         "kd_Ns_per_m", "tau_D_s", "note"])
-            mode = _str(a, "controller", p, default="pd", choices=CONTROLLER_MODES)
-            need = mode == "pd"
-            actuators.append(Actuator(
-                _str(a, "name", p, default=f"actuator {i + 1}"), _str(a, "input", p),
-                position(a.get("position"), f"{p}.position"),
-                _num(a, "ks_N_per_m", p, nonneg=True, default=None if need else 0.0),
-                mode,
-                _num(a, "kp_N_per_m", p, nonneg=True, default=None if need else 0.0),
-                _num(a, "kd_Ns_per_m", p, nonneg=True, default=None if need else 0.0),
-                _num(a, "tau_D_s", p, nonneg=True, default=0.0),
-            ))
-        inputs = [a.input for a in actuators]
-        for i, nm in enumerate(inputs):
-            if nm in inputs[:i]:
-                raise RigDescriptionError(f"input name {nm!r} is used by two actuators", field=f"actuators[{i}].input")
+        actuators = [Actuator.parse(a, i, position) for i, a in enumerate(_list(d, "actuators", ""))]
+        _unique([a.input for a in actuators], "input name {!r} is used by two actuators", "actuators[{}].input")
         if not actuators:
             raise RigDescriptionError("a rig needs at least one actuator (an input)", field="actuators")
-
-        sensors = []
-        for i, s in enumerate(_list(d, "sensors", "", min_len=1)):
-            p = f"sensors[{i}]"
-            s = _obj(s, p)
-            _keys(s, p, ["output", "position", "quantity", "note"])
-            sensors.append(Sensor(_str(s, "output", p), position(s.get("position"), f"{p}.position"),
-                                  _str(s, "quantity", p, default="displacement", choices=SENSOR_QUANTITIES)))
-        outs = [s.output for s in sensors]
-        for i, nm in enumerate(outs):
-            if nm in outs[:i]:
-                raise RigDescriptionError(f"output name {nm!r} is used by two sensors", field=f"sensors[{i}].output")
-
-        parts = [s.part for s in segments]
-        mc = _obj(d.get("mode_criterion", {}), "mode_criterion")
-        _keys(mc, "mode_criterion", ["base_parts", "tool_parts", "min_energy_share"])
-        groups: dict[str, tuple[str, ...]] = {}
-        for key, default in (("base_parts", parts[0]), ("tool_parts", parts[-1])):
-            group = mc.get(key, [default])
-            if not isinstance(group, list | tuple) or not all(isinstance(g, str) for g in group):
-                raise RigDescriptionError(f"mode_criterion.{key} must be a list of part names, got {group!r}",
-                                          field=f"mode_criterion.{key}")
-            groups[key] = tuple(group)
-        base_parts, tool_parts = groups["base_parts"], groups["tool_parts"]
-        for key, group in groups.items():
-            for j, g in enumerate(group):
-                if g not in parts:
-                    raise RigDescriptionError(f"mode_criterion.{key}[{j}] {g!r} is not a part of the chain",
-                                              field=f"mode_criterion.{key}[{j}]")
-        share = _num(mc, "min_energy_share", "mode_criterion", positive=True, default=0.5)
-        if share > 1:
-            raise RigDescriptionError("mode_criterion.min_energy_share must be in (0, 1]",
-                                      field="mode_criterion.min_energy_share")
+        sensors = [Sensor.parse(s, i, position) for i, s in enumerate(_list(d, "sensors", "", min_len=1))]
+        _unique([s.output for s in sensors], "output name {!r} is used by two sensors", "sensors[{}].output")
+        criterion = ModeCriterion.parse(d.get("mode_criterion", {}), [s.part for s in segments])
         return cls(name, description, tuple(assumptions), tuple(materials), tuple(segments), support, damping,
-                   tuple(actuators), tuple(sensors), ModeCriterion(base_parts, tool_parts, share))
+                   tuple(actuators), tuple(sensors), criterion)
+
+    def n_states(self) -> int:
+        """States of the closed loop :func:`build_rig` gives, counted without building it.
+
+        Two per degree of freedom (2 per node, less the clamped base's two) and one per
+        filtered derivative (``tau_D_s > 0``), eq. (5.9).
+        """
+        dofs = 2 * (sum(s.elements for s in self.segments) + 1) - (2 if self.support.type == "clamped" else 0)
+        return 2 * dofs + sum(1 for a in self.actuators if a.tau_D_s > 0)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON document (SI) that :meth:`from_dict` reads back to an equal object."""
@@ -834,17 +867,66 @@ def build_rig(desc: RigDescription, coordinates: str = "modal") -> RigModel:
         not positive definite.
     """
     chain = desc.chain()
+    M, K, kept = _supported_matrices(desc, chain)
+    omega, Phi = _undamped_modes(M, K)
+    coords = _structural_coordinates(coordinates, M, K, Phi, omega, _modal_damping(desc, omega), kept)
+    n_s = coords.A.shape[0]
+    shape = {id(p): _shape(chain, p)[kept] for p in
+             [a.position for a in desc.actuators] + [s.position for s in desc.sensors]}
+    c_act = [shape[id(a.position)] for a in desc.actuators]
+    filtered = [i for i, a in enumerate(desc.actuators) if a.tau_D_s > 0]
+    base, kd_terms = _pd_loops(desc, coords, c_act, filtered)
+    n = base.shape[0]
+
+    kd_act = 0 if desc.actuators[0].controller == "pd" else None
+    A0 = base.copy()
+    for i, (a, term) in enumerate(zip(desc.actuators, kd_terms, strict=True)):
+        if i != kd_act:
+            A0 += a.kd_Ns_per_m * term
+    A1 = kd_terms[0] if kd_act is not None else np.zeros((n, n))
+    kd0 = desc.actuators[0].kd_Ns_per_m if kd_act is not None else None
+    A = A0 + (kd0 or 0.0) * A1
+
+    B = np.zeros((n, len(desc.actuators)))
+    for i, c in enumerate(c_act):
+        B[:n_s, i] = coords.force_col(c)
+    C = np.zeros((len(desc.sensors), n))
+    for r, s in enumerate(desc.sensors):
+        c = shape[id(s.position)]
+        C[r, :n_s] = coords.disp_row(c) if s.quantity == "displacement" else coords.vel_row(c)
+    states = coords.names + [f"x_pd_{desc.actuators[i].input}" for i in filtered]
+    model = StateSpace.from_arrays(A, B, C, None, [a.input for a in desc.actuators],
+                                   [s.output for s in desc.sensors], SI_UNITS, states)
+
+    lam, V = np.linalg.eig(A)
+    to_xi_full = np.zeros((M.shape[0], n))
+    to_xi_full[:, :n_s] = coords.to_xi
+    springs = [(a.kp_N_per_m - a.ks_N_per_m, c) for a, c in zip(desc.actuators, c_act, strict=True)
+               if a.controller == "pd"]
+    modes, cols, real = _classify(desc, chain, kept, lam, to_xi_full @ V, springs)
+    pitch = next((m.index for m in modes if m.kind == "pitching"), None)
+    tool = next((m.index for m in modes if m.kind == "tool_bending"), None)
+    return RigModel(desc, model, n_s, len(filtered), tuple(modes), real, tool, pitch, kd_act, kd0, A0, A1,
+                    M, K, kept, lam, to_xi_full @ V, chain, tuple(cols), omega)
+
+
+def _supported_matrices(desc: RigDescription, chain: BeamChain,
+                        ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.int64]]:
+    """M and K of the supported structure (eqs. 5.2, 5.3): the clamped node removed, or base springs added."""
     Ms, Ks = chain.assemble()
     if desc.support.type == "clamped":
-        M, K, kept = reduce_dofs(Ms, Ks, [0, 1])
-    else:
-        M, K, kept = reduce_dofs(Ms, Ks, [])
-        K[0, 0] += desc.support.k_translational_N_per_m
-        K[1, 1] += desc.support.k_rotational_Nm_per_rad
-    nq = M.shape[0]
-    # undamped structural modes from the flexibility form M psi = mu K psi (mu = 1/omega^2):
-    # the low modes are then the *largest* eigenvalues and keep full relative accuracy,
-    # which eigh(K, M) loses when omega spans 1e1..1e8 rad/s as in the seed rig
+        return reduce_dofs(Ms, Ks, [0, 1])
+    M, K, kept = reduce_dofs(Ms, Ks, [])
+    K[0, 0] += desc.support.k_translational_N_per_m
+    K[1, 1] += desc.support.k_rotational_Nm_per_rad
+    return M, K, kept
+
+
+def _undamped_modes(M: FloatArray, K: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Natural frequencies (rad/s, ascending) and mass-normalised mode shapes Phi of (K, M)."""
+    # from the flexibility form M psi = mu K psi (mu = 1/omega^2): the low modes are then the
+    # *largest* eigenvalues and keep full relative accuracy, which eigh(K, M) loses when
+    # omega spans 1e1..1e8 rad/s as in the seed rig
     try:
         mu, Psi = scipy.linalg.eigh(M, K)
     except np.linalg.LinAlgError:
@@ -855,73 +937,91 @@ def build_rig(desc: RigDescription, coordinates: str = "modal") -> RigModel:
         raise InvalidParameterError("the mass matrix is not positive definite", field="segments")
     order = np.argsort(-mu)
     mu, Psi = mu[order], Psi[:, order]
-    omega = 1.0 / np.sqrt(mu)
-    Phi = Psi / np.sqrt(mu)[None, :]  # Phi^T M Phi = I, Phi^T K Phi = diag(omega^2)
+    return 1.0 / np.sqrt(mu), Psi / np.sqrt(mu)[None, :]  # Phi^T M Phi = I, Phi^T K Phi = diag(omega^2)
 
+
+def _modal_damping(desc: RigDescription, omega: FloatArray) -> FloatArray:
+    """2 zeta_r omega_r of each undamped mode (eq. 5.4): Rayleigh alpha + beta omega^2, or modal ratios."""
     if desc.damping.type == "rayleigh":
-        modal_c = desc.damping.alpha_per_s + desc.damping.beta_s * omega**2
-    else:
-        zeta = np.full(nq, desc.damping.other_zeta)
-        for mode, z in desc.damping.modes:
-            if mode > nq:
-                raise InvalidParameterError(f"damping mode {mode} does not exist; the structure has {nq} modes",
-                                            field="damping.modes")
-            zeta[mode - 1] = z
-        modal_c = 2.0 * zeta * omega
+        return np.asarray(desc.damping.alpha_per_s + desc.damping.beta_s * omega**2, dtype=np.float64)
+    nq = omega.size
+    zeta = np.full(nq, desc.damping.other_zeta)
+    for mode, z in desc.damping.modes:
+        if mode > nq:
+            raise InvalidParameterError(f"damping mode {mode} does not exist; the structure has {nq} modes",
+                                        field="damping.modes")
+        zeta[mode - 1] = z
+    return np.asarray(2.0 * zeta * omega, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class _Coordinates:
+    """The structure's state space (eq. 5.6) in chosen coordinates, and how points map into it.
+
+    ``disp_row(c)``/``vel_row(c)`` are the output rows of the displacement/velocity c xi of
+    a point, ``force_col(c)`` the input column of a point force c^T f, ``to_xi`` maps
+    structural states to nodal displacements.
+    """
+
+    A: FloatArray
+    to_xi: FloatArray
+    names: list[str]
+    disp_row: Callable[[FloatArray], FloatArray]
+    vel_row: Callable[[FloatArray], FloatArray]
+    force_col: Callable[[FloatArray], FloatArray]
+
+
+def _structural_coordinates(coordinates: str, M: FloatArray, K: FloatArray, Phi: FloatArray, omega: FloatArray,
+                            modal_c: FloatArray, kept: npt.NDArray[np.int64]) -> _Coordinates:
+    """Eq. (5.6) in modal (z = [Omega eta; d eta/dt], xi = Phi eta) or nodal (v = [xi; d xi/dt]) coordinates."""
+    nq = M.shape[0]
     n_s = 2 * nq
+    zeros = np.zeros(nq)
+    A_s = np.zeros((n_s, n_s))
+    to_xi = np.zeros((nq, n_s))
     if coordinates == "modal":
-        # z = [Omega eta; eta_dot] with xi = Phi eta: a similarity transform of eq. (5.6)
-        A_s = np.zeros((n_s, n_s))
+        # a similarity transform of eq. (5.6), nearly normal (see build_rig)
         A_s[:nq, nq:] = np.diag(omega)
         A_s[nq:, :nq] = -np.diag(omega)
         A_s[nq:, nq:] = -np.diag(modal_c)
-        to_xi = np.zeros((nq, n_s))
         to_xi[:, :nq] = Phi / omega[None, :]
-
-        def disp_row(c: FloatArray) -> FloatArray:
-            return np.concatenate([(c @ Phi) / omega, np.zeros(nq)])
-
-        def vel_row(c: FloatArray) -> FloatArray:
-            return np.concatenate([np.zeros(nq), c @ Phi])
-
-        def force_col(c: FloatArray) -> FloatArray:
-            return np.concatenate([np.zeros(nq), Phi.T @ c])
-        dof_names = [f"omega_eta_{r + 1}" for r in range(nq)] + [f"deta_{r + 1}" for r in range(nq)]
-    elif coordinates == "nodal":
+        return _Coordinates(
+            A_s, to_xi, [f"omega_eta_{r + 1}" for r in range(nq)] + [f"deta_{r + 1}" for r in range(nq)],
+            lambda c: np.concatenate([(c @ Phi) / omega, zeros]),
+            lambda c: np.concatenate([zeros, c @ Phi]),
+            lambda c: np.concatenate([zeros, Phi.T @ c]),
+        )
+    if coordinates == "nodal":
         Cd = M @ Phi @ np.diag(modal_c) @ Phi.T @ M  # = alpha M + beta K for Rayleigh
         L = scipy.linalg.cho_factor(M)
-        A_s = np.zeros((n_s, n_s))
         A_s[:nq, nq:] = np.eye(nq)
         A_s[nq:, :nq] = -scipy.linalg.cho_solve(L, K)
         A_s[nq:, nq:] = -scipy.linalg.cho_solve(L, 0.5 * (Cd + Cd.T))
-        to_xi = np.zeros((nq, n_s))
         to_xi[:, :nq] = np.eye(nq)
-
-        def disp_row(c: FloatArray) -> FloatArray:
-            return np.concatenate([c, np.zeros(nq)])
-
-        def vel_row(c: FloatArray) -> FloatArray:
-            return np.concatenate([np.zeros(nq), c])
-
-        def force_col(c: FloatArray) -> FloatArray:
-            return np.concatenate([np.zeros(nq), scipy.linalg.cho_solve(L, c)])
         names = [f"{'v' if d % 2 == 0 else 'theta'}_{d // 2 + 1}" for d in kept]
-        dof_names = names + [f"d{nm}" for nm in names]
-    else:
-        raise InvalidParameterError("coordinates must be 'modal' or 'nodal'", field="coordinates")
+        return _Coordinates(
+            A_s, to_xi, names + [f"d{nm}" for nm in names],
+            lambda c: np.concatenate([c, zeros]),
+            lambda c: np.concatenate([zeros, c]),
+            lambda c: np.concatenate([zeros, scipy.linalg.cho_solve(L, c)]),
+        )
+    raise InvalidParameterError("coordinates must be 'modal' or 'nodal'", field="coordinates")
 
-    shape = {id(p): _shape(chain, p)[kept] for p in
-             [a.position for a in desc.actuators] + [s.position for s in desc.sensors]}
-    c_act = [shape[id(a.position)] for a in desc.actuators]
 
-    filtered = [i for i, a in enumerate(desc.actuators) if a.tau_D_s > 0]
-    n_ctrl = len(filtered)
-    n = n_s + n_ctrl
+def _pd_loops(desc: RigDescription, coords: _Coordinates, c_act: Sequence[FloatArray], filtered: Sequence[int],
+              ) -> tuple[FloatArray, list[FloatArray]]:
+    """The loop without K_D (structure, negative stiffness, K_P, filter states) and each actuator's K_D term.
+
+    Eqs. (5.5), (5.7), (5.8): the closed loop is ``base + sum_i K_D,i term_i``; a filtered
+    derivative adds the state x' = -x / tau_D + y.
+    """
+    n_s = coords.A.shape[0]
+    n = n_s + len(filtered)
     base = np.zeros((n, n))
-    base[:n_s, :n_s] = A_s
+    base[:n_s, :n_s] = coords.A
     kd_terms: list[FloatArray] = []
     for i, (a, c) in enumerate(zip(desc.actuators, c_act, strict=True)):
-        f, yd, yv = force_col(c), disp_row(c), vel_row(c)
+        f, yd, yv = coords.force_col(c), coords.disp_row(c), coords.vel_row(c)
         term = np.zeros((n, n))
         if i in filtered:
             j = n_s + filtered.index(i)
@@ -937,37 +1037,7 @@ def build_rig(desc: RigDescription, coordinates: str = "modal") -> RigModel:
             else:
                 term[:n_s, :n_s] = -np.outer(f, yv)
         kd_terms.append(term)
-
-    kd_act = 0 if desc.actuators[0].controller == "pd" else None
-    A0 = base.copy()
-    for i, (a, term) in enumerate(zip(desc.actuators, kd_terms, strict=True)):
-        if i != kd_act:
-            A0 += a.kd_Ns_per_m * term
-    A1 = kd_terms[0] if kd_act is not None else np.zeros((n, n))
-    kd0 = desc.actuators[0].kd_Ns_per_m if kd_act is not None else None
-    A = A0 + (kd0 or 0.0) * A1
-
-    B = np.zeros((n, len(desc.actuators)))
-    for i, c in enumerate(c_act):
-        B[:n_s, i] = force_col(c)
-    C = np.zeros((len(desc.sensors), n))
-    for r, s in enumerate(desc.sensors):
-        c = shape[id(s.position)]
-        C[r, :n_s] = disp_row(c) if s.quantity == "displacement" else vel_row(c)
-    states = dof_names + [f"x_pd_{desc.actuators[i].input}" for i in filtered]
-    model = StateSpace.from_arrays(A, B, C, None, [a.input for a in desc.actuators],
-                                   [s.output for s in desc.sensors], SI_UNITS, states)
-
-    lam, V = np.linalg.eig(A)
-    to_xi_full = np.zeros((nq, n))
-    to_xi_full[:, :n_s] = to_xi
-    springs = [(a.kp_N_per_m - a.ks_N_per_m, c) for a, c in zip(desc.actuators, c_act, strict=True)
-               if a.controller == "pd"]
-    modes, cols, real = _classify(desc, chain, kept, lam, to_xi_full @ V, springs)
-    pitch = next((m.index for m in modes if m.kind == "pitching"), None)
-    tool = next((m.index for m in modes if m.kind == "tool_bending"), None)
-    return RigModel(desc, model, n_s, n_ctrl, tuple(modes), real, tool, pitch, kd_act, kd0, A0, A1,
-                    M, K, kept, lam, to_xi_full @ V, chain, tuple(cols), omega)
+    return base, kd_terms
 
 
 def _classify(desc: RigDescription, chain: BeamChain, kept: npt.NDArray[np.int64], lam: ComplexArray,
