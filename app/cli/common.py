@@ -153,23 +153,6 @@ def load_rig_description(args: argparse.Namespace) -> RigDescription:
     return RigDescription.from_dict(doc)
 
 
-def add_rig_source(parser: argparse.ArgumentParser) -> None:
-    """The rig verbs' source: a RIG.json argument or ``--preset NAME`` (one of them)."""
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("rig", nargs="?", metavar="RIG.json", help="rig description file ('-' for stdin)")
-    src.add_argument("--preset", help=f"a shipped preset ({', '.join(p['name'] for p in list_presets())})")
-
-
-def load_rig_description(args: argparse.Namespace) -> RigDescription:
-    """The rig named by ``--preset`` or read from the RIG.json argument (the rig verbs share it)."""
-    if args.preset is not None:
-        return load_preset(args.preset)
-    doc = read_json(args.rig)
-    if not isinstance(doc, Mapping):
-        raise CliError(f"{args.rig}: a rig file holds a JSON object (materials, segments, actuators, sensors)")
-    return RigDescription.from_dict(doc)
-
-
 def add_json_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the result as JSON (the API's shape)")
 
