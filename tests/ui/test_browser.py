@@ -246,7 +246,7 @@ def test_session_saved_restored_in_a_fresh_context_and_shared_read_only(browse, 
     ready(p3, f"{server}{share}")
     assert p3.locator("#readonly-banner").is_visible()
     assert p3.get_attribute("#kd-value", "data-kd") == kd
-    assert p3.is_disabled("#session-save") and p3.is_disabled("#session-share")
+    assert p3.is_disabled("#session-save") and p3.is_disabled("#session-share") and p3.is_disabled("#store-model")
     assert sid not in [int(x) for x in p3.evaluate("JSON.stringify(JSON.parse(document.getElementById('boot').textContent))").split() if x.isdigit()]
     p3.screenshot(path=str(shots / "shared.png"), full_page=True)
     for method in ("PUT", "DELETE"):

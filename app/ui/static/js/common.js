@@ -131,6 +131,16 @@ export function plotError(id, err, context) {
 
 let sessionId = boot.session_id || null;
 
+// A read-only view keeps every button that would store or delete something disabled,
+// including ones a page enables later (data-writes marks them).
+function lockWrites() {
+  const lock = () => document.querySelectorAll("[data-writes]").forEach((b) => {
+    if (!b.disabled) { b.disabled = true; b.title = "read-only shared link"; }
+  });
+  lock();
+  new MutationObserver(lock).observe(document.body, { subtree: true, attributes: true, attributeFilter: ["disabled"], childList: true });
+}
+
 export function setupSession({ getState, applyState }) {
   const name = document.getElementById("session-name");
   const save = document.getElementById("session-save");
@@ -141,6 +151,7 @@ export function setupSession({ getState, applyState }) {
     document.getElementById("readonly-banner").hidden = false;
     for (const b of [save, share]) { b.disabled = true; b.title = "read-only shared link"; }
     name.readOnly = true;
+    lockWrites();
   }
   save.addEventListener("click", async () => {
     status.textContent = "";

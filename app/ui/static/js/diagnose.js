@@ -31,6 +31,7 @@ function factor(modelUnits, measUnits) {
 
 async function residualPlots(modelId, augId, meas) {
   const model = await api("GET", `/models/${modelId}`);
+  $("bmax-unit-note").textContent = `b_max in the model's force per length, ${model.units.force || "N"}/${model.units.length || "m"}.`;
   const shared = meas.channels.filter((c) => model.outputs.includes(c.output) && model.inputs.includes(c.input));
   const w = meas.omega_rad_s;
   const ids = [["before", modelId, model]];
@@ -56,10 +57,12 @@ async function residualPlots(modelId, augId, meas) {
   await plot("plot-res-phase", ph, { title: { text: "Phase error model − measured (deg)" }, xaxis: { title: "ω (rad/s)", type: "log" }, yaxis: { title: "deg" } });
 }
 
+let modelUnits = null;
 function showReport(rep, modelId) {
   $("diag-result").hidden = false;
   $("verdict").textContent = rep.verdict;
-  const imp = rep.impact, unit = imp.b_max_channel ? ` (${imp.b_max_channel.output}/${imp.b_max_channel.input})` : "";
+  const imp = rep.impact, u = modelUnits || {};
+  const unit = ` ${u.force || "N"}/${u.length || "m"}` + (imp.b_max_channel ? ` (${imp.b_max_channel.output}/${imp.b_max_channel.input})` : "");
   $("bmax-before").textContent = imp.b_max_before === null ? `– (${imp.b_max_note})` : `${fmt(imp.b_max_before, 6)}${unit}`;
   $("bmax-after").textContent = imp.b_max_after === null ? `– (${imp.b_max_note || "no augmented model"})` : `${fmt(imp.b_max_after, 6)}${unit}`;
   $("effects").replaceChildren(rep.effects.length ? table([
@@ -83,7 +86,7 @@ function showReport(rep, modelId) {
   if (rep.augmented_model_id) {
     aug.replaceChildren("The augmented model (model + effects) is stored as ",
       el("a", { href: `/ui/models/${rep.augmented_model_id}`, id: "augmented-link", dataset: { modelId: String(rep.augmented_model_id) } }, `model ${rep.augmented_model_id}`), ". ",
-      el("button", { type: "button", id: "discard-aug", onclick: async () => {
+      el("button", { type: "button", id: "discard-aug", "data-writes": true, onclick: async () => {
         try { await api("DELETE", `/models/${rep.augmented_model_id}`); aug.textContent = `Model ${rep.augmented_model_id} deleted.`; }
         catch (e) { showError(e, "Discarding the augmented model"); }
       } }, "Discard it"));
@@ -108,6 +111,7 @@ async function run(ev) {
     const rep = await api("POST", `/models/${modelId}/diagnose`, { measurement_id: m.id });
     lastReport = rep;
     status.textContent = `Done (${fmt(rep.analysis.duration_ms / 1000, 3)} s).`;
+    modelUnits = (await api("GET", `/models/${modelId}`)).units;
     showReport(rep, modelId);
     await residualPlots(modelId, rep.augmented_model_id, await api("GET", `/measurements/${m.id}`));
     document.body.dataset.diagnosed = "1";
@@ -134,7 +138,9 @@ async function main() {
     if (st.measurement_id && st.model_id) {
       try {
         const rep = await api("POST", `/models/${st.model_id}/diagnose`, { measurement_id: st.measurement_id });
-        lastMeasurement = st.measurement_id; showReport(rep, st.model_id);
+        lastMeasurement = st.measurement_id;
+        modelUnits = (await api("GET", `/models/${st.model_id}`)).units;
+        showReport(rep, st.model_id);
         await residualPlots(st.model_id, rep.augmented_model_id, await api("GET", `/measurements/${st.measurement_id}`));
       } catch (e) { showError(e, "Restoring the diagnosis"); }
     }
