@@ -20,23 +20,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def cmd_seed(args: argparse.Namespace) -> int:
+    from app.api.admin import seed_database
     from app.db import migrate
-    from app.db.session import make_engine, make_sessionmaker
-    from app.domains.models.seed import reference_models, seed_reference_models
 
-    settings = load_settings()
-    engine = make_engine(settings.database_url)
     try:
-        migrate.check_schema(engine)
-        with make_sessionmaker(engine).begin() as session:
-            created = seed_reference_models(session)
+        result = seed_database(load_settings())
     except migrate.SchemaBehindError as exc:
         print(f"hilstab seed: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    finally:
-        engine.dispose()
-    names = [m.name for m in reference_models()]
-    result = {"created": created, "already_present": [n for n in names if n not in created]}
     emit(result, args.json, lambda r: "\n".join(
         [f"stored {n}" for n in r["created"]] + [f"already present: {n}" for n in r["already_present"]]))
     return EXIT_OK

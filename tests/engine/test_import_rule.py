@@ -17,7 +17,7 @@ ENGINE = REPO / "app" / "engine"
 
 def forbidden_modules() -> list[str]:
     config = tomllib.loads((REPO / "pyproject.toml").read_text())
-    (contract,) = [c for c in config["tool"]["importlinter"]["contracts"] if c["source_modules"] == ["app.engine"]]
+    (contract,) = [c for c in config["tool"]["importlinter"]["contracts"] if c.get("source_modules") == ["app.engine"]]
     return list(contract["forbidden_modules"])
 
 
@@ -58,3 +58,19 @@ def test_no_engine_module_imports_the_service() -> None:
         if found:
             bad[str(path.relative_to(REPO))] = found
     assert bad == {}, f"the engine must stay pure: {bad}"
+
+
+def test_no_cli_module_imports_domain_code() -> None:
+    """The CLI calls the engine (the same functions as the services), never a domain directly."""
+    config = tomllib.loads((REPO / "pyproject.toml").read_text())
+    (contract,) = [c for c in config["tool"]["importlinter"]["contracts"] if c.get("source_modules") == ["app.cli"]]
+    assert contract["forbidden_modules"] == ["app.domains"]
+    assert violations("from app.domains.models import seed\n", ["app.domains"], "app.cli.x") == [
+        "line 1: app.domains.models"]
+    bad = {}
+    for path in sorted((REPO / "app" / "cli").rglob("*.py")):
+        module = ".".join(path.relative_to(REPO).with_suffix("").parts)
+        found = violations(path.read_text(encoding="utf-8"), ["app.domains"], module)
+        if found:
+            bad[str(path.relative_to(REPO))] = found
+    assert bad == {}, f"the CLI must not import domain code: {bad}"
