@@ -89,6 +89,7 @@ class Distribution:
         if not isinstance(doc, Mapping):
             raise InvalidParameterError(f"{field} must be an object like {{'dist': 'normal', 'mean', 'std'}}",
                                         field=field)
+        doc = {k: v for k, v in doc.items() if v is not None}  # an absent and a null bound are the same
         dist = doc.get("dist")
         if dist not in DISTRIBUTIONS:
             raise InvalidParameterError(f"{field}.dist must be one of {list(DISTRIBUTIONS)}, got {dist!r}",
