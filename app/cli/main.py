@@ -16,6 +16,7 @@ from sqlalchemy.exc import OperationalError
 
 import app
 import app.cli.export as files_cli
+import app.cli.jobs as jobs_cli
 from app.cli import (
     approve,
     db,
@@ -43,6 +44,7 @@ COMMANDS: list[ModuleType] = [
     stability,
     approve,
     files_cli,
+    jobs_cli,
 ]
 
 
