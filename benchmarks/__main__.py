@@ -83,10 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     def limit_blas() -> None:
         # again after each import: a BLAS loaded later (scipy's, slycot's) starts unlimited
-        if args.blas_threads > 0:
-            from threadpoolctl import threadpool_limits
+        from app.engine.core.threads import limit_blas_threads
 
-            threadpool_limits(limits=args.blas_threads, user_api="blas")
+        limit_blas_threads(args.blas_threads)  # kept for the whole run: the restore function is not called
 
     if args.list:
         print("\n".join(available))

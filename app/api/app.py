@@ -30,6 +30,7 @@ from app.config import Settings, get_settings
 from app.db import migrate
 from app.db.session import make_engine, make_sessionmaker
 from app.engine import ENGINE_VERSION
+from app.engine.core.threads import limit_blas_threads
 from app.ui.routes import router as ui_router
 
 log = logging.getLogger("hilstab")
@@ -52,11 +53,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(application: FastAPI) -> AsyncIterator[None]:
-        blas = None
-        if settings.BLAS_THREADS > 0:
-            from threadpoolctl import threadpool_limits
-
-            blas = threadpool_limits(limits=settings.BLAS_THREADS, user_api="blas")
+        restore_blas = limit_blas_threads(settings.BLAS_THREADS)  # the engine's BLAS policy, process-wide
         try:
             revision = migrate.check_schema(engine, auto_upgrade=settings.AUTO_UPGRADE)
             application.state.schema_revision = revision
@@ -76,8 +73,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
             stop_jobs(application.state)
             engine.dispose()
-            if blas is not None:
-                blas.restore_original_limits()
+            restore_blas()
 
     application = FastAPI(
         title="hilstab",

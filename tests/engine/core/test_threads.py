@@ -1,0 +1,44 @@
+"""The engine's one BLAS-thread policy: limits apply inside the block and are restored after."""
+
+from __future__ import annotations
+
+import pytest
+from threadpoolctl import threadpool_info
+
+from app.engine.core.threads import LOOP_BLAS_THREADS, blas_threads, limit_blas_threads
+
+
+def blas_limits() -> list[int]:
+    return [int(p["num_threads"]) for p in threadpool_info() if p.get("user_api") == "blas"]
+
+
+def test_the_block_runs_on_one_thread_and_the_limit_is_restored() -> None:
+    before = blas_limits()
+    assert before, "numpy's BLAS is loaded"
+    with blas_threads():
+        assert set(blas_limits()) == {LOOP_BLAS_THREADS}
+    assert blas_limits() == before
+
+
+def test_a_process_limit_nests_with_the_loop_limit() -> None:
+    before = blas_limits()
+    restore = limit_blas_threads(2)
+    try:
+        assert set(blas_limits()) <= {1, 2}  # a BLAS built for one thread stays at one
+        with blas_threads():
+            assert set(blas_limits()) == {1}
+        assert set(blas_limits()) <= {1, 2}
+    finally:
+        restore()
+    assert blas_limits() == before
+
+
+def test_zero_or_none_changes_nothing_and_a_negative_limit_is_refused() -> None:
+    before = blas_limits()
+    with blas_threads(0):
+        assert blas_limits() == before
+    limit_blas_threads(None)()
+    assert blas_limits() == before
+    with pytest.raises(ValueError):
+        limit_blas_threads(-1)
+
