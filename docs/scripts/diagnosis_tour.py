@@ -1,6 +1,8 @@
 """Write the files of the README's diagnosis tour: a model and a "measurement" of a rig it misses.
 
-Run: ``PYTHONPATH=. .venv/bin/python docs/scripts/diagnosis_tour.py DIR``
+Run: ``python docs/scripts/diagnosis_tour.py DIR`` with the checkout's ``.venv`` python (the
+README tour runs it from its temporary folder as
+``python "$HILSTAB_CHECKOUT/docs/scripts/diagnosis_tour.py" tour``); DIR is made if missing.
 
 * ``DIR/model.json``: the identified 4-state model of eq. (5.20) (inputs u, w; outputs
   y_a, y_t, dy_a, dy_t), as the body of ``POST /api/v1/models``;

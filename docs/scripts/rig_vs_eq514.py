@@ -52,8 +52,9 @@ def main() -> None:
         print(f"{w:7.1f} {abs(gf):.4e} {abs(gr):.4e} {abs(gs):.4e} {abs(gp):.4e}  "
               f"{np.degrees(np.angle(gf)):7.1f} {np.degrees(np.angle(gr)):7.1f} {np.degrees(np.angle(gs)):7.1f} "
               f"{np.degrees(np.angle(gp)):7.1f}")
-    g0 = [abs(direct_response(x, 0.0)[1, 1]) for x in (full, m, pub_sw, pub_pr)]
-    print("static |g_yt,w(0)|:", g0, "ratio pub_swapped/ours", g0[2] / g0[1])
+    g0 = [float(abs(direct_response(x, 0.0)[1, 1])) for x in (full, m, pub_sw, pub_pr)]
+    print("static |g_yt,w(0)| (full, reduced, pub swapped, pub printed):", " ".join(f"{g:.4e}" for g in g0),
+          f"ratio pub_swapped/ours {g0[2] / g0[1]:.4g}")
     for nm, x in (("ours reduced", m), ("pub swapped", pub_sw), ("pub printed", pub_pr)):
         w = np.linspace(1, 2000, 200001)
         g = frequency_response(x.select(["y_t"], ["w"]), w)[0, 0]
