@@ -273,3 +273,27 @@ def diagnosis_figure(model: Any, result: Mapping[str, Any], fds: Sequence[Freque
         after = fd.response[j] - resp(aug) if aug is not None and o in aug.outputs and i in aug.inputs else None
         rows.append((f"{o}/{i}", fd.omega_rad_s, before, after))
     return residuals(rows, fd.units)
+
+
+def robust_histogram(result: Mapping[str, Any]) -> Figure:
+    """``robust-bmax --plot``: the histogram of b_max over the samples, the nominal b_max and P5/P50/P95."""
+    fig, (ax,) = _figure(1, 3.6)
+    b = result["b_max"]
+    h = result["histogram"]
+    ax.stairs(h["counts"], h["edges"], fill=True, color="0.75", edgecolor="0.2", label="samples",
+              gid="trace-histogram")
+    ax.axvline(result["nominal_b_max"], color="0.0", linewidth=1.5, label=f"nominal {result['nominal_b_max']:.4g}",
+               gid="trace-nominal")
+    for k, q in enumerate(("5", "50", "95")):
+        if q in b["percentiles"]:
+            ax.axvline(b["percentiles"][q], color="0.35", linestyle=_STYLES[1 + k % 3], linewidth=1.0,
+                       label=f"P{q} {b['percentiles'][q]:.4g}", gid=f"trace-P{q}")
+    if result.get("depth_limit") is not None:
+        ax.axvline(result["depth_limit"], color="0.5", linestyle="-.", linewidth=1.0,
+                   label=f"limit {result['depth_limit']:g}", gid="trace-limit")
+    ax.set_xlabel(f"b_max ({b['unit']})")
+    ax.set_ylabel("samples")
+    ax.set_title(f"b_max over {result['samples']} samples ({result['sampling']}, seed {result['seed']})")
+    ax.grid(True, color="0.88", linewidth=0.5)
+    ax.legend(fontsize=7)
+    return fig

@@ -15,6 +15,7 @@ import sys
 from collections.abc import Mapping
 from typing import Any
 
+from app.cli import figures
 from app.cli.common import (
     CliError,
     add_json_flag,
@@ -97,6 +98,8 @@ def _robust(args: argparse.Namespace) -> int:
         return out + "\n" + table(["parameter", "spearman", "variance share"], sens)
 
     emit(result, args.json, human)
+    if args.plot:
+        figures.save(figures.robust_histogram(result), args.plot)
     return 0
 
 
@@ -148,6 +151,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--samples-csv", metavar="FILE", help="write every sample to FILE as CSV")
     p.add_argument("--scheduler", metavar="URL", help="Dask scheduler, e.g. tcp://host:8786 (default in-process)")
     add_json_flag(p)
+    figures.add_plot_flag(p)
     p.set_defaults(func=_robust)
 
     m = sub.add_parser("milling-chart", help="milling stability chart by semi-discretisation",

@@ -158,3 +158,15 @@ def test_controller_discretize_writes_compilable_files(files: dict[str, Path],
     assert json.loads((d / "code" / "rig.json").read_text())["sample_time_s"] == 1e-5
     code, _, err = run(capsys, "controller", "discretize", str(ctrl), "--sample-time", "-1")
     assert code == 2 and "sample_time_s" in err
+
+
+def test_robust_bmax_histogram(files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    out = files["dir"] / "robust.svg"
+    code, text, err = run(capsys, "robust-bmax", str(files["rig"]), "--param", "materials.al.E_Pa=normal(7e10,2e9)",
+                          "--samples", "16", "--json", "--plot", str(out))
+    assert code == 0, err
+    r = json.loads(text)
+    check_file(out)
+    # the histogram, the nominal b_max and the P5, P50, P95 lines
+    assert traces(out) == 2 + len({"5", "50", "95"} & set(r["b_max"]["percentiles"]))
+    assert sum(r["histogram"]["counts"]) == 16
