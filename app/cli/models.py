@@ -21,6 +21,7 @@ from app.cli.common import (
     EXIT_OK,
     CliError,
     add_json_flag,
+    add_measurement_options,
     emit,
     load_measurement_file,
     load_model_file,
@@ -51,11 +52,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     f.add_argument("--omega-min", type=float, help="grid start, rad/s")
     f.add_argument("--omega-max", type=float, help="grid end, rad/s")
     f.add_argument("--points", type=int, help="grid points")
-    f.add_argument("--spacing", choices=["log", "linear"], default="log")
+    f.add_argument("--spacing", choices=["log", "linear"], default="log",
+                   help="grid spacing between --omega-min and --omega-max (default log)")
     f.add_argument("--omega", type=float, nargs="+", metavar="W", help="explicit frequencies, rad/s")
     f.add_argument("--outputs", nargs="+", metavar="NAME", help="outputs to keep (all by default)")
     f.add_argument("--inputs", nargs="+", metavar="NAME", help="inputs to keep (all by default)")
     f.add_argument("--overlay", metavar="MEAS", help="with --plot: a measurement file drawn over the model")
+    add_measurement_options(f)
     add_json_flag(f)
     figures.add_plot_flag(f)
     f.set_defaults(func=cmd_frf)
@@ -111,6 +114,6 @@ def cmd_frf(args: argparse.Namespace) -> int:
 
     emit(result, args.json, human)
     if args.plot:
-        overlay = load_measurement_file(args.overlay, sys_.units) if args.overlay else []
+        overlay = load_measurement_file(args.overlay, sys_.units, args) if args.overlay else []
         figures.save(figures.bode(result, sys_.units, overlay), args.plot)
     return EXIT_OK

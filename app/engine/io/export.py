@@ -50,8 +50,23 @@ def python_control_source(sys: StateSpace, name: str = "model", description: str
     """Python source that rebuilds ``sys`` as ``control.StateSpace`` (variable ``sys``).
 
     The file imports numpy and control only. Running it (``python model.py``) prints
-    the model; importing it gives ``sys``, ``units`` and the matrices.
+    the model; importing it gives ``sys``, ``units`` and the matrices. python-control
+    allows no ``.`` in names: the system name has it replaced by ``_`` (the docstring
+    keeps the stored name); a channel name with one is refused.
+
+    Raises
+    ------
+    InvalidParameterError
+        An input, output or state name containing ``.`` (``field="format"``).
     """
+    for kind, names in (("input", sys.inputs), ("output", sys.outputs), ("state", sys.states or ())):
+        for n in names:
+            if "." in n:
+                raise InvalidParameterError(
+                    f"{kind} name {n!r} contains '.', which python-control does not allow in signal names; "
+                    "rename it (or export mat or json)", field="format")
+    # python-control refuses '.' in a system name too; the docstring keeps the name as stored
+    control_name = name.replace(".", "_")
     doc = f"{name}: a continuous-time state-space model exported from hilstab."
     lines = [f'"""{_doc_text(doc)}', ""]
     if description:
@@ -73,7 +88,7 @@ def python_control_source(sys: StateSpace, name: str = "model", description: str
         f"states = {list(sys.states)!r}" if sys.states is not None else "states = None",
         f"units = {dict(sys.units)!r}",
         "",
-        f"sys = control.ss(A, B, C, D, inputs=inputs, outputs=outputs, name={name!r}"
+        f"sys = control.ss(A, B, C, D, inputs=inputs, outputs=outputs, name={control_name!r}"
         + (", states=states)" if sys.states is not None else ")"),
         "",
         'if __name__ == "__main__":',

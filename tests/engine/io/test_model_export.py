@@ -22,7 +22,7 @@ SYS = lightly_damped(3, seed=5)
 
 
 def test_python_control_file_rebuilds_the_frequency_response(tmp_path: Path) -> None:
-    content, media, suffix = export_model(SYS, "python-control", 'tool "model"', "from a test")
+    content, media, suffix = export_model(SYS, "python-control", 'eq-5.20 "tool" model', "from a test")
     assert media == "text/x-python" and suffix == ".py"
     path = tmp_path / "model.py"
     path.write_bytes(content)
@@ -62,3 +62,14 @@ def test_json_export_is_the_model_body() -> None:
     back = StateSpace.from_dict(body)
     np.testing.assert_array_equal(back.A, SYS.A)
     assert back.inputs == SYS.inputs
+
+
+def test_python_control_refuses_a_dotted_channel_name() -> None:
+    import pytest
+
+    from app.engine.core.errors import EngineError
+
+    dotted = StateSpace.from_arrays(SYS.A, SYS.B, SYS.C, None, ["u.1", "w"], SYS.outputs)
+    with pytest.raises(EngineError) as exc:
+        export_model(dotted, "python-control")
+    assert exc.value.field == "format" and "u.1" in exc.value.detail
