@@ -17,14 +17,15 @@ from typing import Any
 from fastapi import Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
 from sqlalchemy import text
 
 import app as app_pkg
 from app.api.deps import require_token
 from app.api.docs_assets import install_docs
-from app.api.errors import error_response, install_error_handlers
+from app.api.errors import ERROR_RESPONSES, ErrorResponse, error_response, install_error_handlers
 from app.api.limits import BodyLimitMiddleware
-from app.api.openapi import install_openapi
+from app.api.openapi_doc import install_openapi, operation_id
 from app.api.routers import ROUTERS
 from app.config import Settings, get_settings
 from app.db import migrate
@@ -43,6 +44,16 @@ Store state-space models and measured frequency responses, run analyses and get 
 Every error has the shape `{"error": code, "detail": text, "field": name-or-null}`:
 404 unknown id, 409 conflict, 413 over a limit, 422 invalid data.
 """
+
+
+class HealthRead(BaseModel):
+    """``GET /healthz``: the service answers and its database is at the code's schema."""
+
+    status: str = Field(description='"ok".')
+    version: str = Field(description="hilstab version.")
+    engine_version: str = Field(description="Version of the numerical engine (part of the analysis cache key).")
+    database: str = Field(description="sqlite or postgresql.")
+    schema_revision: str | None = Field(description="The database's Alembic revision.")
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -83,6 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         openapi_url=f"{API_PREFIX}/openapi.json",
         docs_url=None,  # /docs and /redoc: app.api.docs_assets, offline
         redoc_url=None,
+        generate_unique_id_function=operation_id,
     )
     application.state.settings = settings
     application.state.engine = engine
@@ -99,7 +111,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
 
     for router in ROUTERS:
-        application.include_router(router, prefix=API_PREFIX, dependencies=[Depends(require_token)])
+        application.include_router(router, prefix=API_PREFIX, dependencies=[Depends(require_token)],
+                                   responses=ERROR_RESPONSES)
     application.include_router(ui_router)  # the browser pages under /ui/ (issue 11)
 
     @application.get("/", tags=["health"])
@@ -109,7 +122,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 "openapi": f"{API_PREFIX}/openapi.json", "docs": "/docs", "redoc": "/redoc",
                 "health": "/healthz"}
 
-    @application.get("/healthz", tags=["health"], response_model=None)
+    @application.get("/healthz", tags=["health"], response_model=None, responses={
+        200: {"model": HealthRead, "description": "The service and its database are up."},
+        503: {"model": ErrorResponse, "description": "The database is not reachable."}})
     def healthz() -> Any:
         """Liveness: the service answers and its database is reachable and at the code's schema."""
         body: dict[str, Any] = {

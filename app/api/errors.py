@@ -20,6 +20,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
 from sqlalchemy.exc import DataError, IntegrityError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -35,7 +36,30 @@ _HTTP_CODES = {
 }
 
 
+class ErrorResponse(BaseModel):
+    """Every error answer of the API (4xx and 5xx): ``{"error", "detail", "field"}``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    error: str = Field(description="Machine-readable code, e.g. NotFound, Conflict, PayloadTooLarge, ValidationError, "
+                       "InvalidParameter, UnknownChannel, NonFiniteValue.")
+    detail: str = Field(description="What is wrong, in words.")
+    field: str | None = Field(description='The request field at fault as a path ("A[0][1]", "milling.teeth", '
+                              '"model_id"), or null.')
+
+
+#: The error answers of every ``/api/v1`` operation, for the OpenAPI document (``responses=``).
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    401: {"model": ErrorResponse, "description": "Missing or invalid bearer token (HILSTAB_AUTH_MODE=token)."},
+    404: {"model": ErrorResponse, "description": "An id in the path or the body does not exist."},
+    409: {"model": ErrorResponse, "description": "Conflicts with stored data (a name taken, dependants exist)."},
+    413: {"model": ErrorResponse, "description": "Over a configured limit (HILSTAB_MAX_*)."},
+    422: {"model": ErrorResponse, "description": "Invalid request: the field at fault is named."},
+}
+
+
 def error_body(code: str, detail: str, field: str | None = None) -> dict[str, Any]:
+    """The :class:`ErrorResponse` body."""
     return {"error": code, "detail": detail, "field": field}
 
 

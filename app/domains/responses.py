@@ -24,9 +24,10 @@ class ResponseModel(BaseModel):
     #: Optional keys left out of the JSON when the service did not set them.
     OMIT_WHEN_UNSET: ClassVar[frozenset[str]] = frozenset()
 
+    # no return annotation: pydantic would take it as the serialised schema (``Any`` gives ``{}``)
     @model_serializer(mode="wrap")
-    def _omit_unset(self, handler: SerializerFunctionWrapHandler) -> Any:
-        data = handler(self)
+    def _omit_unset(self, handler: SerializerFunctionWrapHandler):  # type: ignore[no-untyped-def]  # noqa: ANN202
+        data: Any = handler(self)
         if self.OMIT_WHEN_UNSET and isinstance(data, dict):
             for key in self.OMIT_WHEN_UNSET - self.model_fields_set:
                 data.pop(key, None)

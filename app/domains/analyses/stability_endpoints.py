@@ -3,11 +3,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import ModelId, RigId
 from app.domains.analyses import stability_service as service
 from app.domains.analyses.stability_schemas import (
     PDOptimumRead,
@@ -19,35 +20,30 @@ from app.domains.analyses.stability_schemas import (
     StabilityRead,
     StabilityRequest,
 )
-from app.domains.validation import MAX_ID
 
 router = APIRouter(tags=["stability"])
 
-ModelId = Annotated[int, Path(ge=1, le=MAX_ID, description="Model id.")]
-RigId = Annotated[int, Path(ge=1, le=MAX_ID, description="Rig (version) id.")]
-
-
 @router.post("/models/{model_id}/stability", response_model=StabilityRead)
-def post_stability(model_id: ModelId, body: StabilityRequest, session: SessionDep) -> dict[str, Any]:
+def model_stability(model_id: ModelId, body: StabilityRequest, session: SessionDep) -> dict[str, Any]:
     """b_max = -1/(2 min Re G) of a channel, turning lobes with envelope, optional zero-order milling lobes."""
     return service.stability(session, model_id, body)
 
 
 @router.post("/models/{model_id}/root-locus", response_model=RootLocusRead)
-def post_model_root_locus(model_id: ModelId, body: RootLocusRequest, session: SessionDep) -> dict[str, Any]:
+def model_root_locus(model_id: ModelId, body: RootLocusRequest, session: SessionDep) -> dict[str, Any]:
     """Root locus of the static loop u = -k y: tracked branches, open-loop poles, zeros."""
     return service.root_locus(session, model_id, body)
 
 
 @router.post("/rigs/{rig_id}/root-locus", response_model=RigRootLocusRead)
-def post_rig_root_locus(rig_id: RigId, body: RigRootLocusRequest, session: SessionDep,
+def rig_root_locus(rig_id: RigId, body: RigRootLocusRequest, session: SessionDep,
                         settings: SettingsDep) -> dict[str, Any]:
     """Root locus over the PD derivative gain K_D (eqs. 5.7-5.9), tool bending branch labelled."""
     return service.rig_root_locus(session, rig_id, body, settings)
 
 
 @router.post("/rigs/{rig_id}/pd-optimum", response_model=PDOptimumRead)
-def post_pd_optimum(rig_id: RigId, body: PDOptimumRequest, session: SessionDep,
+def rig_pd_optimum(rig_id: RigId, body: PDOptimumRequest, session: SessionDep,
                     settings: SettingsDep) -> dict[str, Any]:
     """K_D of maximal tool-mode damping and of maximal b_max, b_max there and at the base design, curves."""
     return service.rig_pd_optimum(session, rig_id, body, settings)

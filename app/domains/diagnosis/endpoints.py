@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter
 
 from app.api.deps import SessionDep
+from app.api.params import ModelId
 from app.domains.diagnosis import service
 from app.domains.diagnosis.schemas import DiagnoseRequest, DiagnosisRead
 
@@ -14,8 +15,8 @@ router = APIRouter(prefix="/models", tags=["diagnosis"])
 
 
 @router.post("/{model_id}/diagnose", response_model=DiagnosisRead)
-def diagnose_model(
-    model_id: Annotated[int, Path(ge=1, description="Model id.")], body: DiagnoseRequest, session: SessionDep,
+def diagnose(
+    model_id: ModelId, body: DiagnoseRequest, session: SessionDep,
 ) -> dict[str, Any]:
     """Trace the model's misfit to a measurement to named effects; store the augmented model."""
     return service.diagnose(session, model_id, body)

@@ -6,13 +6,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.domains.analyses.schemas import AnalysisMeta
 from app.domains.responses import ChannelRef, ResponseModel
+from app.domains.validation import MAX_ID
 from app.engine.diagnose import ALL_KINDS
 
 
 class DiagnoseRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    measurement_id: int = Field(ge=1, description="The stored measurement to compare the model with.")
+    measurement_id: int = Field(ge=1, le=MAX_ID, description="The stored measurement to compare the model with.")
     effects: list[str] | None = Field(
         default=None, description=f"Effect kinds the search may use (all when omitted): {', '.join(ALL_KINDS)}.")
     max_effects: int | None = Field(default=None, description="Most effects to accept (default 4, at most 8).")
@@ -128,7 +129,9 @@ class RejectedEffect(ResponseModel):
     level_dependence_p_value: float | None = Field(default=None, description="nonlinearity candidates only.")
 
 
-class PoleRow(ResponseModel):
+class DiagnosisPole(ResponseModel):
+    """A pole in the band with its natural frequency and damping."""
+
     real: float = Field(description="1/s.")
     imag: float = Field(description="rad/s.")
     omega_rad_s: float = Field(description="Natural frequency |p|, rad/s.")
@@ -142,8 +145,8 @@ class ImpactRead(ResponseModel):
 
     b_max_before: float | None = Field(description="b_max of the model, its force per length (null: see b_max_note).")
     b_max_after: float | None = Field(description="b_max of the augmented model.")
-    poles_before: list[PoleRow] = Field(description="Poles up to poles_band_rad_s.")
-    poles_after: list[PoleRow]
+    poles_before: list[DiagnosisPole] = Field(description="Poles up to poles_band_rad_s.")
+    poles_after: list[DiagnosisPole]
     n_states_before: int
     n_states_after: int
     poles_band_rad_s: float = Field(description="Twice the top measured frequency, rad/s.")

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Path, Response, status
+from fastapi import APIRouter, Response, status
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import MeasurementId
 from app.domains.identification import service
 from app.domains.identification.schemas import (
     CompareRead,
@@ -14,11 +13,8 @@ from app.domains.identification.schemas import (
     IdentifyRead,
     IdentifyRequest,
 )
-from app.domains.validation import MAX_ID
 
 router = APIRouter(prefix="/measurements", tags=["identification"])
-
-MeasurementId = Annotated[int, Path(ge=1, le=MAX_ID, description="Measurement id.")]
 
 
 @router.post("/{measurement_id}/identify", status_code=status.HTTP_201_CREATED, response_model=IdentifyRead)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, Request, Response, status
+from fastapi import APIRouter, Query, Request, Response, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import MeasurementId, PageDep, id_filter
 from app.domains.errors import (
     InvalidRequestError,
     RequestValidationFailed,
@@ -23,11 +24,8 @@ from app.domains.measurements.schemas import (
     MeasurementList,
     MeasurementSummary,
 )
-from app.domains.validation import MAX_ID
 
 router = APIRouter(prefix="/measurements", tags=["measurements"])
-
-MeasurementId = Annotated[int, Path(ge=1, le=MAX_ID, description="Measurement id.")]
 
 _CSV_DOC = (
     "Long CSV, header `omega_rad_s,output,input,real,imag` (or `magnitude,phase_deg` instead of "
@@ -134,7 +132,7 @@ def _read_options(form: Any) -> dict[str, Any]:
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=MeasurementSummary,
              openapi_extra=_UPLOAD_OPENAPI)
-async def create_measurement(
+async def create(
     request: Request, session: SessionDep, settings: SettingsDep, response: Response
 ) -> MeasurementSummary:
     """Store measured frequency-response data: a CSV upload (multipart `file` + `name`) or a JSON body."""
@@ -165,29 +163,28 @@ async def create_measurement(
 
 
 @router.get("", response_model=MeasurementList)
-def list_measurements(
+def list_(
     session: SessionDep,
     settings: SettingsDep,
+    page: PageDep,
     name: Annotated[str | None, Query(description="Exact name.")] = None,
     name_contains: Annotated[str | None, Query(description="Case-insensitive part of the name.")] = None,
-    rig_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None,
-    limit: Annotated[int, Query(ge=1)] = 50,
-    offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
+    rig_id: Annotated[int | None, id_filter("Only measurements made on this rig version.")] = None,
 ) -> MeasurementList:
     """List measurements (without data), oldest first, with the total matching count."""
     return service.list_page(
-        session, settings, name=name, name_contains=name_contains, rig_id=rig_id, limit=limit, offset=offset
+        session, settings, name=name, name_contains=name_contains, rig_id=rig_id, limit=page.limit, offset=page.offset
     )
 
 
 @router.get("/{measurement_id}", response_model=MeasurementDetail)
-def get_measurement(measurement_id: MeasurementId, session: SessionDep) -> MeasurementDetail:
+def get(measurement_id: MeasurementId, session: SessionDep) -> MeasurementDetail:
     """A measurement with its data in the frequency-response channel shape."""
     return service.detail(service.get_row(session, measurement_id))
 
 
 @router.delete("/{measurement_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_measurement(measurement_id: MeasurementId, session: SessionDep) -> Response:
+def delete(measurement_id: MeasurementId, session: SessionDep) -> Response:
     """Delete a measurement and its stored analyses (409 while models derived from it exist)."""
     service.delete(session, measurement_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, Response, status
+from fastapi import APIRouter, Query, Response, status
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import ModelId, PageDep, id_filter
 from app.domains.models import service
 from app.domains.models.schemas import (
     FrequencyResponseRead,
@@ -18,15 +19,12 @@ from app.domains.models.schemas import (
     PolesRead,
     ProvenanceRead,
 )
-from app.domains.validation import MAX_ID
 
 router = APIRouter(prefix="/models", tags=["models"])
 
-ModelId = Annotated[int, Path(ge=1, le=MAX_ID, description="Model id.")]
-
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=ModelSummary)
-def create_model(body: ModelCreate, session: SessionDep, settings: SettingsDep, response: Response) -> ModelSummary:
+def create(body: ModelCreate, session: SessionDep, settings: SettingsDep, response: Response) -> ModelSummary:
     """Store a state-space model (validated: shapes, finite entries, names, units)."""
     row = service.create(session, body, settings)
     response.headers["Location"] = f"/api/v1/models/{row.id}"
@@ -34,31 +32,30 @@ def create_model(body: ModelCreate, session: SessionDep, settings: SettingsDep, 
 
 
 @router.get("", response_model=ModelList)
-def list_models(
+def list_(
     session: SessionDep,
     settings: SettingsDep,
+    page: PageDep,
     name: Annotated[str | None, Query(description="Exact name.")] = None,
     name_contains: Annotated[str | None, Query(description="Case-insensitive part of the name.")] = None,
     source: Annotated[str | None, Query(description="user, seed, fe, reduced, identified, ...")] = None,
-    parent_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="Only models derived from this model.")] = None,
-    limit: Annotated[int, Query(ge=1, description="Page size.")] = 50,
-    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="Models to skip.")] = 0,
+    parent_id: Annotated[int | None, id_filter("Only models derived from this model.")] = None,
 ) -> ModelList:
     """List models (without matrices), oldest first, with the total matching count."""
     return service.list_page(
         session, settings, name=name, name_contains=name_contains, source=source, parent_id=parent_id,
-        limit=limit, offset=offset,
+        limit=page.limit, offset=page.offset,
     )
 
 
 @router.get("/{model_id}", response_model=ModelDetail)
-def get_model(model_id: ModelId, session: SessionDep) -> ModelDetail:
+def get(model_id: ModelId, session: SessionDep) -> ModelDetail:
     """A model with its matrices."""
     return service.detail(service.get_row(session, model_id))
 
 
 @router.delete("/{model_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_model(model_id: ModelId, session: SessionDep) -> Response:
+def delete(model_id: ModelId, session: SessionDep) -> Response:
     """Delete a model and its stored analyses (409 while models or controllers derived from it exist)."""
     service.delete(session, model_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
@@ -77,7 +74,7 @@ def get_provenance(model_id: ModelId, session: SessionDep) -> ProvenanceRead:
 
 
 @router.post("/{model_id}/frequency-response", response_model=FrequencyResponseRead)
-def post_frequency_response(
+def frequency_response(
     model_id: ModelId, body: FrequencyResponseRequest, session: SessionDep, settings: SettingsDep
 ) -> FrequencyResponseRead:
     """G(j omega) per (output, input) channel at the given frequencies or on a log/linear grid."""

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Path, Response, status
+from fastapi import APIRouter, Response, status
 
 from app.api.deps import SessionDep
+from app.api.params import ModelId
 from app.domains.reduction import service
 from app.domains.reduction.schemas import ReduceRead, ReduceRequest
 
@@ -14,8 +13,8 @@ router = APIRouter(prefix="/models", tags=["reduction"])
 
 
 @router.post("/{model_id}/reduce", status_code=status.HTTP_201_CREATED, response_model=ReduceRead)
-def reduce_model(
-    model_id: Annotated[int, Path(ge=1, description="Model id.")], body: ReduceRequest, session: SessionDep,
+def reduce(
+    model_id: ModelId, body: ReduceRequest, session: SessionDep,
     response: Response,
 ) -> ReduceRead:
     """Keep the modes inside a radius (modal, modal with DC correction) or balanced-truncate; store the result."""

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, Response, status
+from fastapi import APIRouter, Query, Response, status
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import PageDep, RigId
 from app.domains.rigs import service
 from app.domains.rigs.schemas import (
     BuildRead,
@@ -18,15 +19,12 @@ from app.domains.rigs.schemas import (
     RigList,
     RigRead,
 )
-from app.domains.validation import MAX_ID
 
 router = APIRouter(tags=["rigs"])
 
-RigId = Annotated[int, Path(ge=1, le=MAX_ID, description="Rig (version) id.")]
-
 
 @router.post("/rigs", status_code=status.HTTP_201_CREATED, response_model=RigRead)
-def create_rig(body: RigCreate, session: SessionDep, settings: SettingsDep, response: Response) -> RigRead:
+def create(body: RigCreate, session: SessionDep, settings: SettingsDep, response: Response) -> RigRead:
     """Store a rig description (validated; 422 names the field) as version 1 of a new rig."""
     row = service.create(session, body, settings)
     response.headers["Location"] = f"/api/v1/rigs/{row.id}"
@@ -34,26 +32,26 @@ def create_rig(body: RigCreate, session: SessionDep, settings: SettingsDep, resp
 
 
 @router.get("/rigs", response_model=RigList)
-def list_rigs(
+def list_(
     session: SessionDep,
     settings: SettingsDep,
+    page: PageDep,
     name: Annotated[str | None, Query(description="Exact name.")] = None,
     all_versions: Annotated[bool, Query(description="Every version, not only the newest of each rig.")] = False,
-    limit: Annotated[int, Query(ge=1, description="Page size.")] = 50,
-    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="Rigs to skip.")] = 0,
 ) -> RigList:
     """List rigs (newest version of each by default), oldest first."""
-    return service.list_page(session, settings, name=name, all_versions=all_versions, limit=limit, offset=offset)
+    return service.list_page(session, settings, name=name, all_versions=all_versions, limit=page.limit,
+                             offset=page.offset)
 
 
 @router.get("/rigs/{rig_id}", response_model=RigRead)
-def get_rig(rig_id: RigId, session: SessionDep) -> RigRead:
+def get(rig_id: RigId, session: SessionDep) -> RigRead:
     """A rig version with its document and the list of all versions of the rig."""
     return service.read(session, service.get_row(session, rig_id))
 
 
 @router.post("/rigs/{rig_id}/build", response_model=BuildRead)
-def build_rig(rig_id: RigId, session: SessionDep, settings: SettingsDep) -> BuildRead:
+def build(rig_id: RigId, session: SessionDep, settings: SettingsDep) -> BuildRead:
     """Build and store the closed-loop FE model (eq. 5.9): states, natural frequencies, named modes."""
     return service.build(session, rig_id, settings)
 
@@ -70,12 +68,12 @@ def get_modes(
 
 
 @router.post("/rigs/{rig_id}/calibrate", response_model=CalibrateRead)
-def calibrate_rig(rig_id: RigId, body: CalibrateRequest, session: SessionDep, settings: SettingsDep) -> CalibrateRead:
+def calibrate(rig_id: RigId, body: CalibrateRequest, session: SessionDep, settings: SettingsDep) -> CalibrateRead:
     """Fit rig parameters to modal targets (bounded least squares); store the result as a new version."""
     return service.calibrate(session, rig_id, body, settings)
 
 
 @router.get("/rig-presets", response_model=PresetList)
-def get_presets() -> PresetList:
+def list_presets() -> PresetList:
     """The shipped rig presets (``seed-rig``: Table 5.1) with their documents."""
     return service.presets()

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Path, Response, status
+from fastapi import APIRouter, Response, status
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import ControllerId, ModelId
 from app.domains.synthesis import service
 from app.domains.synthesis.schemas import (
     ControllerRead,
@@ -20,7 +19,7 @@ router = APIRouter(tags=["synthesis"])
 
 @router.post("/models/{model_id}/synthesize", status_code=status.HTTP_201_CREATED, response_model=SynthesisRead)
 def synthesize_model(
-    model_id: Annotated[int, Path(ge=1, description="Model id.")], body: ModelSynthesizeRequest,
+    model_id: ModelId, body: ModelSynthesizeRequest,
     session: SessionDep, response: Response,
 ) -> SynthesisRead:
     """Design a controller by LMIs from the model's channel roles, verify it independently, store it."""
@@ -40,13 +39,13 @@ def synthesize_plant(
 
 
 @router.get("/controllers/{controller_id}", response_model=ControllerRead)
-def get_controller(controller_id: Annotated[int, Path(ge=1)], session: SessionDep) -> ControllerRead:
+def get_controller(controller_id: ControllerId, session: SessionDep) -> ControllerRead:
     """A stored controller with its matrices and the design report."""
     return service.get_controller(session, controller_id)
 
 
 @router.delete("/controllers/{controller_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_controller(controller_id: Annotated[int, Path(ge=1)], session: SessionDep) -> Response:
+def delete_controller(controller_id: ControllerId, session: SessionDep) -> Response:
     """Delete a stored controller."""
     service.delete_controller(session, controller_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
