@@ -73,7 +73,9 @@ async function drawStatic() {
     marker: { symbol: "circle-open", size: 10, color: "#24292f" } });
   if (S.pinning_zero) tr.push({ x: [S.pinning_zero.real, S.pinning_zero.real], y: [S.pinning_zero.imag, -S.pinning_zero.imag],
     mode: "markers", name: "pinning zero", marker: { symbol: "star-open", size: 14, color: "#bf3989" } });
-  tr.push({ x: [], y: [], mode: "markers", name: "poles at K_D", marker: { symbol: "x", size: 11, color: "#cf222e" } });
+  const ib = S.kd_Ns_per_m.indexOf(S.kd_base), pb = polesAt(ib);
+  // the moving traces start with the base design's data: a trace drawn empty gets no legend entry
+  tr.push({ x: pb.map((p) => p.re), y: pb.map((p) => p.im), mode: "markers", name: "poles at K_D", marker: { symbol: "x", size: 11, color: "#cf222e" } });
   const R = S.radius_rad_s;
   const tool = S.branches.find((b) => b.label === "tool_bending");
   const xmin = Math.min(...S.branches.flatMap((b) => b.real).filter((v) => v > -R));
@@ -81,29 +83,45 @@ async function drawStatic() {
     yaxis: { title: "Im s (rad/s)", range: [-R, R] }, shapes: coneShapes(Number($("zeta-min").value) || 0),
     annotations: tool ? [{ x: tool.real[0], y: tool.imag[0], text: "tool", showarrow: true, ax: 30, ay: -20 }] : [] });
   await plot("plot-zeta", [{ x: S.kd_Ns_per_m, y: S.tool_zeta, mode: "lines", name: "tool-mode ζ" },
-    { x: [], y: [], mode: "markers", name: "current", marker: { size: 10, color: "#cf222e" } }],
+    { x: [S.kd_base], y: [S.tool_zeta[ib]], mode: "markers", name: "current", marker: { size: 10, color: "#cf222e" } }],
     { title: { text: "Tool-mode damping vs K_D" }, xaxis: { title: "K_D (N s/m)" }, yaxis: { title: "ζ" }, shapes: markers(),
       annotations: [{ xref: "paper", yref: "paper", x: 0, y: 1.08, showarrow: false, text: MARK_NOTE, font: { size: 10 } }] });
   await plot("plot-bmax", [{ x: S.kd_Ns_per_m, y: S.b_max, mode: "lines", name: "b_max" },
-    { x: [], y: [], mode: "markers", name: "current", marker: { size: 10, color: "#cf222e" } }],
+    { x: [S.kd_base], y: [S.b_max[ib]], mode: "markers", name: "current", marker: { size: 10, color: "#cf222e" } }],
     { title: { text: `b_max vs K_D (${S.b_max_unit})` }, xaxis: { title: "K_D (N s/m)" }, yaxis: { title: `b_max (${S.b_max_unit})` },
       shapes: markers() });
-  const w = S.frf.omega_rad_s, ib = S.kd_Ns_per_m.indexOf(S.kd_base);
+  const w = S.frf.omega_rad_s;
+  let lo = Infinity, hi = 0;
+  let plo = Infinity, phi = -Infinity;
+  S.kd_Ns_per_m.forEach((_, i) => {
+    for (const v of frfMag(i)) { if (v > 0) { lo = Math.min(lo, v); hi = Math.max(hi, v); } }
+    for (const v of frfPhase(i)) { plo = Math.min(plo, v); phi = Math.max(phi, v); }
+  });
   await plot("plot-frf", [{ x: w, y: frfMag(ib), mode: "lines", name: "base K_D", line: { color: "#afb8c1" } },
-    { x: w, y: [], mode: "lines", name: "current K_D", line: { color: "#0b5cad" } },
+    { x: w, y: frfMag(ib), mode: "lines", name: "current K_D", line: { color: "#0b5cad" } },
     { x: w, y: frfPhase(ib), mode: "lines", name: "phase, base", yaxis: "y2", line: { color: "#afb8c1", dash: "dot" }, showlegend: false },
-    { x: w, y: [], mode: "lines", name: "phase", yaxis: "y2", line: { color: "#1a7f37", dash: "dot" } }],
+    { x: w, y: frfPhase(ib), mode: "lines", name: "phase", yaxis: "y2", line: { color: "#1a7f37", dash: "dot" } }],
     { title: { text: `FRF ${S.frf.output}/${S.frf.input} (${S.frf.unit})` }, xaxis: { title: "ω (rad/s)", type: "log" },
-      yaxis: { title: `|G| (${S.frf.unit})`, type: "log", domain: [0.42, 1] }, yaxis2: { title: "phase (deg)", domain: [0, 0.36] } });
+      yaxis: { title: `|G| (${S.frf.unit})`, type: "log", domain: [0.42, 1], range: [Math.log10(lo) - 0.1, Math.log10(hi) + 0.1] },
+      yaxis2: { title: "phase (deg)", domain: [0, 0.36], range: [plo - 10, phi + 10] } });
   const n = S.lobes.spindle_speed_rpm;
   await plot("plot-lobes", [{ x: n, y: S.lobes.b_lim[ib], mode: "lines", name: "base K_D", line: { color: "#afb8c1" }, connectgaps: false },
-    { x: n, y: [], mode: "lines", name: "stability boundary", fill: "tozeroy", fillcolor: "rgba(45,164,78,0.12)", line: { color: "#0b5cad" } },
-    { x: [n[0], n[n.length - 1]], y: [], mode: "lines", name: "b_max asymptote", line: { dash: "dash", color: "#cf222e" } }],
+    { x: n, y: S.lobes.b_lim[ib], mode: "lines", name: "stability boundary", fill: "tozeroy", fillcolor: "rgba(45,164,78,0.12)", line: { color: "#0b5cad" } },
+    { x: [n[0], n[n.length - 1]], y: [S.b_max[ib], S.b_max[ib]], mode: "lines", name: "b_max asymptote", line: { dash: "dash", color: "#cf222e" } }],
     { title: { text: `Turning lobes (K_f b, ${S.lobes.b_lim_unit}); stable below` }, xaxis: { title: "spindle speed (rev/min)", type: "log" },
       yaxis: { title: `K_f b (${S.lobes.b_lim_unit})`, range: [0, 4 * Math.max(...S.b_max)] } });
 }
 
 let drawing = Promise.resolve();
+
+// Data-only update of some traces (axes fixed): Plotly's animate path without a redraw is
+// several times faster than restyle, which rebuilds the whole figure.
+function fast(id, data, traces) {
+  // a newer update interrupts this one and Plotly rejects its promise (with undefined):
+  // that frame is superseded, not failed
+  return Plotly.animate(id, { data, traces }, { transition: { duration: 0 }, frame: { duration: 0, redraw: false }, mode: "immediate" })
+    .catch((e) => { if (e !== undefined) throw e; });
+}
 
 async function update(i, t0) {
   idx = Math.max(0, Math.min(S.kd_Ns_per_m.length - 1, i));
@@ -128,11 +146,11 @@ async function update(i, t0) {
   const nLocus = S.branches.length + 2 + (S.pinning_zero ? 1 : 0);
   const lob = S.lobes.spindle_speed_rpm;
   drawing = Promise.all([
-    Plotly.restyle("plot-locus", { x: [poles.map((p) => p.re)], y: [poles.map((p) => p.im)] }, [nLocus]),
-    Plotly.restyle("plot-zeta", { x: [[kd]], y: [[S.tool_zeta[idx]]] }, [1]),
-    Plotly.restyle("plot-bmax", { x: [[kd]], y: [[S.b_max[idx]]] }, [1]),
-    Plotly.restyle("plot-frf", { y: [frfMag(idx), frfPhase(idx)] }, [1, 3]),
-    Plotly.restyle("plot-lobes", { y: [S.lobes.b_lim[idx], [S.b_max[idx], S.b_max[idx]]] }, [1, 2]),
+    fast("plot-locus", [{ x: poles.map((p) => p.re), y: poles.map((p) => p.im) }], [nLocus]),
+    fast("plot-zeta", [{ x: [kd], y: [S.tool_zeta[idx]] }], [1]),
+    fast("plot-bmax", [{ x: [kd], y: [S.b_max[idx]] }], [1]),
+    fast("plot-frf", [{ x: S.frf.omega_rad_s, y: frfMag(idx) }, { x: S.frf.omega_rad_s, y: frfPhase(idx) }], [1, 3]),
+    fast("plot-lobes", [{ x: lob, y: S.lobes.b_lim[idx] }, { x: [lob[0], lob[lob.length - 1]], y: [S.b_max[idx], S.b_max[idx]] }], [1, 2]),
   ]);
   await drawing;
   document.body.dataset.kdIndex = String(idx);
