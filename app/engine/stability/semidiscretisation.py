@@ -21,7 +21,9 @@ Three facts make a chart of hundreds of speeds cheap:
   indices k the cutting steps use], whose nonzero eigenvalues are those of the full
   [x_0, y_-1, ..., y_-m] map (Insperger and Stepan 2004, section 4: the rest are zero).
   At 5 % immersion this keeps about 1/7 of the delay chain.
-* Speeds with the same m are one batch: the step exponentials of all speeds and steps
+* Speeds with the same m are one batch (computed with one BLAS thread: these are many
+  small matrices, for which a multi-threaded BLAS on a loaded 2-core machine was 40 x
+  slower): the step exponentials of all speeds and steps
   are one batched ``expm``, the recurrence X_{i+1} = P_i X_i + Q0_i Y_{i-m} + Q1_i
   Y_{i-m+1} is a batched matrix product, and the spectral radii one batched ``eigvals``.
 
@@ -54,6 +56,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from threadpoolctl import threadpool_limits
 
 from app.engine.core.errors import InvalidParameterError, NotConvergedError
 from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
@@ -358,6 +361,12 @@ def depth_limits(
     a0 = np.broadcast_to(np.asarray(1.0 if start_depth is None else start_depth, dtype=float), speeds.shape)
     if np.any(~np.isfinite(a0)) or np.any(a0 <= 0):
         raise InvalidParameterError("start depths must be finite and > 0", field="start_depth")
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _depth_limits(plant, setup, speeds, tau, ms, a0, depth_rtol, factor)
+
+
+def _depth_limits(plant: MillingPlant, setup: MillingSetup, speeds: FloatArray, tau: FloatArray,
+                  ms: npt.NDArray[np.int64], a0: FloatArray, depth_rtol: float, factor: float) -> DepthLimits:
     depth = np.empty(speeds.size)
     mu_out = np.empty(speeds.size, dtype=np.complex128)
     evaluations = 0
@@ -455,13 +464,19 @@ def spectral_radius(plant: MillingPlant, setup: MillingSetup, speeds_rpm: npt.Ar
     tau = 60.0 / (setup.teeth * speeds)
     ms = np.full(speeds.size, int(steps)) if steps else steps_for(plant, tau, steps_per_vibration, min_steps)
     out = np.empty((speeds.size, dep.size))
+    with threadpool_limits(limits=1, user_api="blas"):
+        _fill_radii(out, plant, setup, tau, ms, dep)
+    return out
+
+
+def _fill_radii(out: FloatArray, plant: MillingPlant, setup: MillingSetup, tau: FloatArray,
+                ms: npt.NDArray[np.int64], dep: FloatArray) -> None:
     for m in np.unique(ms):
         W = step_force_matrices(setup, int(m), plant.directions)
         idx = np.flatnonzero(ms == m)
         batch = _Batch(plant, W, tau[idx])
         for j, a in enumerate(dep):
             out[idx, j] = batch.critical(np.full(idx.size, a))[0]
-    return out
 
 
 @dataclass(frozen=True)
@@ -516,9 +531,11 @@ def zero_order_start(sys: StateSpace, setup: MillingSetup, x_channel: tuple[str,
     then starts from 1 length unit). Speeds where the envelope is infinite start at the
     asymptote.
     """
+    lo, hi = float(speeds_rpm.min()), float(speeds_rpm.max())
+    if hi <= lo * (1 + 1e-6):  # one speed: a short range around it
+        lo, hi = lo * 0.999, hi * 1.001
     try:
-        lobes = milling_lobes(sys, setup, x_channel, y_channel,
-                              spindle_speed_rpm=(float(speeds_rpm.min()), float(speeds_rpm.max())),
+        lobes = milling_lobes(sys, setup, x_channel, y_channel, spindle_speed_rpm=(lo, hi),
                               envelope_points=max(50, 4 * speeds_rpm.size))
     except (ValueError, ArithmeticError):
         return None, None
