@@ -146,3 +146,47 @@ def test_policy_document_is_kept_as_submitted(client: TestClient, stored: dict[s
     doc["check"] = doc["check"][:1]
     out = client.post("/api/v1/approvals", json={"policy": copy.deepcopy(doc), **stored}).json()
     assert out["policy_document"] == doc
+
+
+def _leaves(doc: Any, path: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    if isinstance(doc, dict):
+        return [p for k, v in doc.items() for p in _leaves(v, (*path, k))] or [path]
+    if isinstance(doc, list):
+        return [p for k, v in enumerate(doc) for p in _leaves(v, (*path, k))] or [path]
+    return [path]
+
+
+#: Replacement values sent raw (NaN and Infinity as JSON tokens, 1e400 read as inf, a 400-digit integer).
+JUNK = ["NaN", "Infinity", "-1e400", "1" + "0" * 400, "-3", "0", "true", "null", '"x\\u0000y"', "[]", "{}", '"y_t"']
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_no_mutation_of_the_policy_gets_a_5xx_or_writes_on_refusal(client: TestClient, stored: dict[str, int],
+                                                                    row_counts: Any) -> None:
+    base = truth.base_policy(local=False)
+    base["check"] = [c for c in base["check"] if c["kind"] != "diagnosis"]  # keep each accepted request fast
+    problems = []
+    for path in _leaves(base):
+        for junk in JUNK:
+            body = json.dumps({"policy": base, **stored})
+            marker = "\"__JUNK__\""
+            doc = copy.deepcopy(base)
+            node: Any = doc
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = "__JUNK__"
+            body = json.dumps({"policy": doc, **stored}).replace(marker, junk)
+            before = row_counts()
+            r = client.post("/api/v1/approvals", content=body, headers={"content-type": "application/json"})
+            if r.status_code >= 500:
+                problems.append((path, junk, r.status_code))
+            elif r.status_code >= 400:
+                if set(r.json()) != {"error", "detail", "field"} or row_counts() != before:
+                    problems.append((path, junk, r.text))
+    for junk in ["-1", "0", str(2**63), "1.5", '"3"', "null"]:
+        for key in ("model_id", "measurement_id", "controller_id", "baseline_model_id"):
+            body = json.dumps({"policy": base, **stored, key: "__JUNK__"}).replace('"__JUNK__"', junk)
+            r = client.post("/api/v1/approvals", content=body, headers={"content-type": "application/json"})
+            if r.status_code >= 500 or (r.status_code >= 400 and set(r.json()) != {"error", "detail", "field"}):
+                problems.append((key, junk, r.text))
+    assert not problems, problems[:5]

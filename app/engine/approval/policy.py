@@ -61,6 +61,9 @@ MODE_NAMES = ("tool", "pitching")
 #: Default relative tolerance of ``damping`` with ``omega_rad_s``.
 DEFAULT_MODE_TOLERANCE = 0.05
 
+#: Most checks in one policy (each may run a diagnosis).
+MAX_CHECKS = 50
+
 #: What each subject part is needed by.
 NEEDS = {"fit": "measurement", "diagnosis": "measurement", "baseline": "baseline", "controller": "controller"}
 
@@ -163,7 +166,10 @@ def _type_name(value: Any) -> str:
 def _number(value: Any, path: str, *, lo: float = 0.0, lo_open: bool = True, hi: float | None = None) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise PolicyError(path, f"must be a number, got {_type_name(value)}")
-    x = float(value)
+    try:
+        x = float(value)
+    except OverflowError:
+        raise PolicyError(path, f"must be a finite number, got an integer of {len(str(value))} digits") from None
     if not math.isfinite(x):
         raise PolicyError(path, f"must be finite, got {value}")
     if (lo_open and not x > lo) or (not lo_open and not x >= lo):
@@ -392,6 +398,8 @@ def parse_policy(document: Any, origin: Origin = "files") -> Policy:
         raise PolicyError("check", f"must be an array of tables ([[check]]), got {_type_name(raw_checks)}")
     if not raw_checks:
         raise PolicyError("check", "add at least one [[check]]")
+    if len(raw_checks) > MAX_CHECKS:
+        raise PolicyError("check", f"at most {MAX_CHECKS} checks, got {len(raw_checks)}")
     checks = tuple(_parse_check(c, k) for k, c in enumerate(raw_checks))
     if origin == "files":
         require_subject(checks, {role: subject.has(role) for role in NEEDS.values()})
