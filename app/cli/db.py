@@ -11,12 +11,19 @@ from app.cli.settings import load_settings
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("db", help="database schema (upgrade, current)",
-                              description="Manage the database schema (HILSTAB_DATABASE_URL).")
-    sub = p.add_subparsers(dest="db_command", metavar="ACTION", required=True)
-    up = sub.add_parser("upgrade", help="run the migrations up to the newest schema (or --revision)")
+                              description="Manage the database schema (HILSTAB_DATABASE_URL) through the Alembic "
+                              "migrations: upgrade runs them, current shows where the database is.")
+    sub = p.add_subparsers(dest="db_command", metavar="ACTION", required=True, title="actions")
+    up = sub.add_parser(
+        "upgrade", help="run the migrations up to the newest schema (or --revision)",
+        description="Apply the Alembic migrations to the database (HILSTAB_DATABASE_URL) up to the newest "
+        "schema, or to --revision; a database already there is left as it is. Prints what changed on stderr.")
     up.add_argument("--revision", default="head", help="target revision (default head)")
     up.set_defaults(func=cmd_upgrade)
-    cur = sub.add_parser("current", help="show the database's schema revision; exit 1 if it is behind")
+    cur = sub.add_parser(
+        "current", help="show the database's schema revision; exit 1 if it is behind",
+        description="Print the database's schema revision and the newest one the code knows; exit 1 when the "
+        "database is behind (run `hilstab db upgrade`).")
     add_json_flag(cur)
     cur.set_defaults(func=cmd_current)
 

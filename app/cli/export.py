@@ -48,14 +48,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         + ", ".join(MEASUREMENT_FORMATS) + " (FILE is a measurement in any format hilstab reads, so this also "
         "converts UFF 58 or .mat to CSV).")
     e.add_argument("file", metavar="FILE", help="MODEL.json, or a measurement file")
-    e.add_argument("--format", required=True, choices=[*MODEL_FORMATS, *MEASUREMENT_FORMATS])
+    e.add_argument("--format", required=True, choices=[*MODEL_FORMATS, *MEASUREMENT_FORMATS],
+                   help="the output format: a model format for MODEL.json, a measurement format for a measurement")
     e.add_argument("-o", "--output", metavar="OUT", help="output file (default: stdout)")
     e.add_argument("--name", help="model name written into the export (default: the file's name or stem)")
     e.add_argument("--units", type=_units, help='measurement: units of the file\'s numbers, JSON, e.g. {"length": "mm"}')
     add_measurement_options(e)
     e.set_defaults(func=cmd_export)
 
-    c = subparsers.add_parser("controller", help="controller files (discretize for the real-time target)")
+    c = subparsers.add_parser("controller", help="controller files (discretize for the real-time target)",
+                              description="Controller files for the real-time target: discretize samples a "
+                              "controller, checks the sampled loop and writes C99 code.")
     verbs = c.add_subparsers(dest="controller_command", metavar="VERB", required=True)
     d = verbs.add_parser(
         "discretize", help="discrete-time controller, its sampled loop's b_max and C99 code",
@@ -66,7 +69,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     d.add_argument("controller", metavar="CONTROLLER.json", help="a GET /api/v1/controllers/{id} answer, or "
                    '{"K": ...} / {"A", "B", "C", "D"} with "inputs" and "outputs"')
     d.add_argument("--sample-time", type=float, required=True, metavar="S", help="sample time T, s")
-    d.add_argument("--method", choices=["tustin", "zoh", "prewarp"], default="tustin")
+    d.add_argument("--method", choices=["tustin", "zoh", "prewarp"], default="tustin",
+                   help="tustin (bilinear), zoh (zero-order hold) or prewarp (tustin exact at --prewarp); "
+                   "default tustin")
     d.add_argument("--prewarp", type=float, metavar="RAD_S", help="prewarp frequency (method prewarp), rad/s")
     d.add_argument("--model", metavar="MODEL.json", help="the plant, for the sampled loop")
     d.add_argument("--cutting-output", default="y_t", help="tool output of the cutting channel (default y_t)")

@@ -71,7 +71,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("measurement", metavar="MEAS.csv", help="measurement file ('-' for stdin CSV)")
     p.add_argument("--order", type=_order, required=True, help="number of states, or 'auto'")
     _selection(p)
-    p.add_argument("--weighting", choices=["auto", "std", "relative", "estimated", "none"], default="auto")
+    p.add_argument("--weighting", choices=["auto", "std", "relative", "estimated", "none"], default="auto",
+                   help="least-squares weights: std (1/std from the std or coherence column), relative (1/|G|, "
+                   "floored at 1 %% of the peak), estimated (from the data's noise), none; auto: std when the file "
+                   "has the columns, else relative (default auto)")
     p.add_argument("--state-form", choices=["modal", "measured_outputs"], default="modal",
                    help="measured_outputs: states = outputs, C = I (eq. 5.19/5.20)")
     p.add_argument("--velocity-outputs", action="store_true", help="add outputs d<name> = C A x (C B = 0)")

@@ -18,6 +18,18 @@ from app.engine.core.statespace import StateSpace
 from app.engine.synthesis import METHODS, from_model, plant_from_dict, synthesize
 from app.engine.synthesis.compare import report
 
+#: Channel-role flags of a model file: (flag, role, several names allowed, help), the API's ``roles``.
+_ROLE_FLAGS = (
+    ("--control", "control", True, "control input(s) u the controller drives (default u)"),
+    ("--disturbance", "disturbance", True, "disturbance input(s) w, e.g. the cutting force (default w)"),
+    ("--performance", "performance", True, "performance output(s) z to keep small (default y_t)"),
+    ("--measured", "measured", True, "measured output(s) y the controller sees (default all outputs)"),
+    ("--cutting-output", "cutting_output", False, "output of the cutting channel for b_max (default the first "
+     "performance output)"),
+    ("--cutting-input", "cutting_input", False, "input of the cutting channel for b_max (default the first "
+     "disturbance)"),
+)
+
 _CONSTRAINT_FLAGS = (
     ("--min-damping", "min_damping", "minimum closed-loop damping ratio (0-1)"),
     ("--min-decay-rate", "min_decay_rate", "minimum decay rate, 1/s"),
@@ -32,19 +44,26 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p = subparsers.add_parser(
         "synthesize", help="LMI controller design (hinf, h2, lqr, mixed, bmax), verified",
         description="Design a controller for MODEL.json (roles --control/--disturbance/--performance/--measured, "
-        "or --roles JSON) or for a generalised plant PLANT.json (A, B1, B2, C1, C2, D11, D12, D21, D22), verify it "
+        "or --roles JSON; the defaults suit the seed models' u, w and y_t) or for a generalised plant PLANT.json (A, B1, B2, C1, C2, D11, D12, D21, D22), verify it "
         "independently (closed-loop poles, H-infinity by Hamiltonian bisection, H2 by Lyapunov, b_max) and print it "
         "with the comparison against the PD baselines. Exit 2 when the design is refused or fails verification.",
     )
     p.add_argument("file", metavar="MODEL.json|PLANT.json", help="model or generalised plant ('-' for stdin)")
-    p.add_argument("--method", required=True, choices=list(METHODS))
+    p.add_argument("--method", required=True, choices=list(METHODS),
+                   help="hinf: minimise the H-infinity norm of w -> z; h2: the H2 norm; lqr: LQ state feedback "
+                   "(checked against Riccati); mixed: H2 under an H-infinity bound (--max-hinf); bmax: maximise the "
+                   "stability-lobe limit b_max of the cutting channel")
+    roles = p.add_argument_group("channel roles of a model file (the API's roles; or --roles JSON)")
+    for flag, key, several, text in _ROLE_FLAGS:
+        roles.add_argument(flag, dest=f"role_{key}", nargs="+" if several else None, metavar="NAME", help=text)
     for flag, key, text in _CONSTRAINT_FLAGS:
         p.add_argument(flag, dest=key, type=float, help=text)
     p.add_argument("--roles", type=_json_object, default=None, metavar="JSON",
                    help='roles as JSON, e.g. \'{"control": "u", "disturbance": ["w"], "performance": ["y_t"]}\'')
     p.add_argument("--weights", type=_json_object, default=None, metavar="JSON",
                    help='weights as JSON, e.g. \'{"performance": {"y_t": 1.0}, "control": 0.001}\'')
-    p.add_argument("--solver", choices=["clarabel", "scs"], default="clarabel")
+    p.add_argument("--solver", choices=["clarabel", "scs"], default="clarabel",
+                   help="cvxpy solver of the LMIs: clarabel (interior point, default) or scs (first order)")
     add_json_flag(p)
     p.set_defaults(func=cmd_synthesize)
 
@@ -69,7 +88,7 @@ def synthesize_file(path: str, method: str, constraints: Mapping[str, float], ro
         data = data["plant"]
     if "B1" in data:
         if roles or weights:
-            raise CliError("--roles/--weights apply to a model file, not to a generalised plant")
+            raise CliError("--roles, the role flags and --weights apply to a model file, not to a generalised plant")
         plant = plant_from_dict(data)
     else:
         sys_ = StateSpace.from_dict({k: data[k] for k in MODEL_KEYS if k in data})
@@ -78,9 +97,22 @@ def synthesize_file(path: str, method: str, constraints: Mapping[str, float], ro
     return report(plant, res)
 
 
+def roles_from_args(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The roles of ``--roles`` JSON and the role flags together; a role given both ways is refused."""
+    roles = dict(args.roles or {})
+    for flag, key, _, _ in _ROLE_FLAGS:
+        value = getattr(args, f"role_{key}")
+        if value is None:
+            continue
+        if key in roles:
+            raise CliError(f"the role {key!r} is given twice: in --roles and as {flag}")
+        roles[key] = value
+    return roles or None
+
+
 def cmd_synthesize(args: argparse.Namespace) -> int:
     cons = {key: getattr(args, key) for _, key, _ in _CONSTRAINT_FLAGS if getattr(args, key) is not None}
-    result = synthesize_file(args.file, args.method, cons, args.roles, args.weights, args.solver)
+    result = synthesize_file(args.file, args.method, cons, roles_from_args(args), args.weights, args.solver)
 
     def human(r: Mapping[str, Any]) -> str:
         lines = [
