@@ -403,7 +403,9 @@ def channel_b_max(desc: RigDescription, st: _Structure, output: str, input: str)
     w = w[w > 0]
     re = np.concatenate([G(w[i:i + 4096]).real for i in range(0, w.size, 4096)])
     best = float(np.min(re))
-    if not best < 0:
+    osc = poles[poles.imag > 0]
+    scale = float(np.max(np.abs(G(np.abs(osc))))) if osc.size else float(np.max(np.abs(re)))
+    if not best < -1e-14 * scale:  # the threshold of bmax.b_max
         return SampleResult(0.0, 0.0, "failed", f"Re G of {output}/{input} is never negative: no chatter limit")
     inner = np.flatnonzero((re[1:-1] <= re[:-2]) & (re[1:-1] <= re[2:])) + 1
     inner = inner[re[inner] <= 0.5 * best]
