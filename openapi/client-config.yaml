@@ -6,3 +6,6 @@
 project_name_override: hilstab-client
 package_name_override: hilstab_client
 post_hooks: []
+# the approval badge is SVG text: read it as text rather than leave the response out
+content_type_overrides:
+  image/svg+xml: text/plain

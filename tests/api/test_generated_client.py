@@ -37,7 +37,7 @@ def client_package(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     out = tmp_path_factory.mktemp("generated")
     cmd = [sys.executable, "-m", "openapi_python_client", "generate", "--path", str(OPENAPI_PATH),
            "--output-path", str(out / "hilstab_client"), "--meta", "none", "--config", str(CONFIG),
-           "--custom-template-path", str(TEMPLATES)]
+           "--custom-template-path", str(TEMPLATES), "--fail-on-warning"]  # every operation and schema generated
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stdout + done.stderr
     sys.path.insert(0, str(out))
