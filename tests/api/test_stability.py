@@ -186,7 +186,10 @@ def test_rig_pd_optimum_contract(client: TestClient, small_rig: int) -> None:
         p = lam[np.argmin(np.abs(lam - complex(d["pole_opt"]["real"], d["pole_opt"]["imag"])))]
         return float(-p.real / abs(p))
 
-    np.testing.assert_allclose(d["zeta_opt"], tool_zeta(d["kd_opt"]), rtol=1e-9)
+    # the engine's pole is within 1e-9 |p| of a direct eig (it refuses otherwise), so zeta
+    # = -Re p / |p| is within 1e-9 (1 + zeta) / zeta relative
+    z0 = tool_zeta(d["kd_opt"])
+    np.testing.assert_allclose(d["zeta_opt"], z0, rtol=1e-9 * (1 + z0) / z0)
     # a maximum over the swept range: lower damping 5 % either side where that is inside it
     # (on this small rig the damping still rises at the range's end, so kd_opt sits there)
     lo, hi = min(d["curve"]["kd"]), max(d["curve"]["kd"])

@@ -98,9 +98,12 @@ def test_balanced_model_is_scipys_balancing_and_keeps_g() -> None:
     ref, _ = scipy.linalg.matrix_balance(A, permute=False)
     np.testing.assert_allclose(bal.A, ref, rtol=1e-15, atol=0)
     assert np.linalg.norm(bal.A) < 1e-3 * np.linalg.norm(A)
+    # the modal sum cancels above the resonances (sum |terms| / |G| reaches 1.5e5 at 1e4 rad/s),
+    # so its round-off is eps * cond(V) (3.9, balanced) * 1.5e5 = 1.2e-10 there; the direct
+    # solve is good to eps * Skeel's cond (~7): rtol 1e-9. B or C left unscaled would be O(1).
     for w in (1e3, 4e3, 1e4):
         x = np.linalg.solve(1j * w * np.eye(4) - A, sys.B)
-        np.testing.assert_allclose(frequency_response(sys, [w])[0, 0, 0], (sys.C @ x)[0, 0], rtol=1e-10)
+        np.testing.assert_allclose(frequency_response(sys, [w])[0, 0, 0], (sys.C @ x)[0, 0], rtol=1e-9)
 
 
 def test_already_balanced_model_is_returned_unchanged() -> None:

@@ -21,6 +21,13 @@ def opt(rig):
     return pd_optimum(rig, points=25)
 
 
+def zeta_rtol(zeta: float) -> float:
+    # pd_optimum refuses a pole further than 1e-9 |p| from a direct eig of A0 + K_D A1 (its
+    # stated accuracy); zeta = -Re p / |p| then moves by at most 1e-9 (1 + zeta) / zeta relative
+    # (1.4e-8 at the seed's zeta 0.079; eps ||A_bal|| kappa(p) / |Re p| is 2.8e-9 there)
+    return 1e-9 * (1 + zeta) / zeta
+
+
 def tool_zeta_direct(rig, kd: float, near: complex) -> float:
     A0, A1 = rig.kd_affine()
     lam = np.linalg.eigvals(A0 + kd * A1)
@@ -40,7 +47,7 @@ def test_ratio_within_20_percent_of_published(rig, opt) -> None:
     assert ref_opt / ref_base == pytest.approx(339 / 180, rel=0.2)
     np.testing.assert_allclose(d["published"]["b_max_base_here_N_per_mm"], ref_base / 1000, rtol=1e-7)
     z0 = tool_zeta_direct(rig, opt.kd_opt, opt.pole_opt)
-    np.testing.assert_allclose(d["zeta_opt"], z0, rtol=1e-9)
+    np.testing.assert_allclose(d["zeta_opt"], z0, rtol=zeta_rtol(z0))
     for f in (0.95, 1.05):
         assert tool_zeta_direct(rig, f * opt.kd_opt, opt.pole_opt) < z0
 
@@ -50,7 +57,7 @@ def test_kd_opt_is_a_true_interior_maximum_of_tool_damping(rig, opt) -> None:
     assert opt.kd_range[0] < opt.kd_opt < opt.kd_range[1]
     # independent: direct eig of A(K) around the optimum
     z0 = tool_zeta_direct(rig, opt.kd_opt, opt.pole_opt)
-    assert z0 == pytest.approx(opt.zeta_opt, rel=1e-9)
+    assert z0 == pytest.approx(opt.zeta_opt, rel=zeta_rtol(z0))
     for f in (0.99, 1.01, 0.9, 1.1):
         assert tool_zeta_direct(rig, f * opt.kd_opt, opt.pole_opt) < z0
     assert opt.zeta_opt >= opt.curve_zeta.max() - 1e-12

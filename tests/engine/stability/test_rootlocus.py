@@ -150,5 +150,8 @@ def test_rig_1000_gain_sweep_agrees_with_eig(seed_rig) -> None:
     gains = np.linspace(0.0, 5 * seed_rig.kd_base_Ns_per_m, 1000)
     L = affine_root_locus(A0, A1, gains, radius_rad_s=5000.0, check_gains=50)
     assert L.gains.size >= 1000 and L.direct_check_gains == 50
-    assert L.direct_check_max_rel_error <= 1e-9
+    # the engine's stated accuracy: each pole within max(1e-9, 10 x the direct eig's own bound
+    # eps ||A|| kappa / |p|) of the eig (ratio <= 1); that bound reaches ~6e-9 for the pitching
+    # pole at high K_D, so the largest relative error is allowed 1e-7, as above
     assert L.direct_check_tolerance_ratio <= 1.0
+    assert L.direct_check_max_rel_error <= 1e-7
