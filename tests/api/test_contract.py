@@ -277,3 +277,25 @@ def test_every_list_refuses_a_page_over_the_limit(make_client, path: str) -> Non
     assert r.status_code == 422 and r.json()["field"] == "limit" and "20" in r.json()["detail"]
     r = client.get(API + path, params={"offset": MAX_ID + 1})
     assert r.status_code == 422 and r.json()["field"] == "offset"
+
+
+@pytest.mark.parametrize(("method", "path", "body", "status"), [
+    ("GET", "/models/999", None, 404),
+    ("POST", "/models/999/stability", {}, 404),
+    ("POST", "/rigs/999/pd-optimum", {}, 404),
+    ("POST", "/measurements/999/identify", {"order": 2}, 404),
+    ("POST", "/models", {"name": "bad", "A": [[1.0, 2.0]], "B": [[1.0]], "C": [[1.0]]}, 422),
+    ("POST", "/models/1/stability", {"envelope_points": 1}, 422),
+    ("GET", "/models", {"limit": 0}, 422),
+])
+def test_error_answers_match_the_documented_error_schema(client: TestClient, method: str, path: str,
+                                                        body: Any, status: int) -> None:
+    if method == "GET":
+        r = client.get(API + path, params=body)
+    else:
+        r = client.request(method, API + path, json=body)
+    assert r.status_code == status, r.text
+    template, _ = _route(method, API + path)
+    validator = jsonschema_rs.validator_for(_document_schema(template, method, status))
+    assert [e.message for e in validator.iter_errors(r.json())] == []
+    assert set(r.json()) == {"error", "detail", "field"}
