@@ -64,7 +64,7 @@ class Executor:
                 else:
                     self._cluster = LocalCluster(
                         n_workers=self.workers, threads_per_worker=self.threads_per_worker,
-                        processes=self.processes, dashboard_address=None, silence_logs=logging.WARNING,
+                        processes=self.processes, dashboard_address=":0", silence_logs=logging.WARNING,
                     )
                     self._client = Client(self._cluster, set_as_default=False)
             return self._client
