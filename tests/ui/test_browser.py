@@ -42,6 +42,18 @@ def ready(page: Any, url: str) -> None:
     page.wait_for_selector("body[data-ready='1']", timeout=90_000)
 
 
+UNLABELLED = """() => [...document.querySelectorAll("input, select, textarea, button")].filter((e) => {
+    if (e.type === "hidden") return false;
+    const named = (e.labels && e.labels.length) || e.getAttribute("aria-label") || e.getAttribute("aria-labelledby")
+      || (e.tagName === "BUTTON" && e.textContent.trim());
+    return !named; }).map((e) => e.outerHTML.slice(0, 120))"""
+
+
+def labelled(page: Any) -> None:
+    """Every control has a name a screen reader can read (label, aria-label or text)."""
+    assert page.evaluate(UNLABELLED) == []
+
+
 def design_index(page: Any) -> int:
     return int(page.get_attribute("#kd-value", "data-index"))
 
@@ -63,6 +75,7 @@ def test_library_lists_the_rig_models_and_links(browse, server: str, rig: dict[s
     rec = browse()
     page = rec.page()
     ready(page, f"{server}/ui/")
+    labelled(page)
     assert page.inner_text("#rigs-table").count("seed-rig") >= 1
     link = page.get_attribute("#rigs-table a.design-link", "href")
     assert link == f"/ui/rigs/{rig['id']}/design"
@@ -80,6 +93,8 @@ def test_design_page_slider_matches_root_locus_and_stability(browse, server: str
     rec = browse()
     page = rec.page()
     ready(page, f"{server}/ui/rigs/{rig['id']}/design")
+    labelled(page)
+    assert page.get_attribute("#kd-slider", "aria-valuetext").startswith("K_D ")
     sweep = page.evaluate("window.hilstabDesign.sweep.kd_Ns_per_m.length")
     opt = http.post(f"/rigs/{rig['id']}/pd-optimum", json={}).json()
     # the page opens at the base K_D with the pd-optimum figures
@@ -162,6 +177,11 @@ def test_diagnosis_page_finds_the_known_delay_in_a_dropped_csv(browse, server: s
     page = rec.page()
     ready(page, f"{server}/ui/diagnose?model_id={mid}")
     assert page.input_value("#diag-model") == str(mid)
+    labelled(page)
+    with page.expect_file_chooser() as chooser:  # the drop zone opens the file dialog from the keyboard
+        page.focus("#drop")
+        page.keyboard.press("Enter")
+    assert not chooser.value.is_multiple()
     dt = page.evaluate_handle("""([text, name]) => { const dt = new DataTransfer();
         dt.items.add(new File([text], name, { type: "text/csv" })); return dt; }""", [csv_text, "delayed.csv"])
     page.dispatch_event("#drop", "drop", {"dataTransfer": dt})
@@ -189,6 +209,7 @@ def test_model_page_and_synthesis_error_names_the_field(browse, server: str, htt
     page = rec.page()
     mid = rig["fe_model_id"]
     ready(page, f"{server}/ui/models/{mid}")
+    labelled(page)
     assert page.locator("#poles-table tbody tr").count() > 0
     stab = http.post(f"/models/{mid}/stability", json={"output": "y_t", "input": "w", "envelope_points": 2}).json()
     np.testing.assert_allclose(float(page.get_attribute("#model-bmax", "data-value")), stab["b_max"], rtol=1e-12)
@@ -196,12 +217,38 @@ def test_model_page_and_synthesis_error_names_the_field(browse, server: str, htt
     page.screenshot(path=str(shots / "model.png"), full_page=True)
 
     ready(page, f"{server}/ui/models/{mid}/synthesize")
+    labelled(page)
     page.fill("#role-control", "no_such_input")
     page.click("#run-syn")
     box = page.wait_for_selector("#messages .error")
     field = box.get_attribute("data-field")
     assert field and box.get_attribute("data-error"), box.inner_text()
     assert field in box.inner_text()
+
+    # a design on the 4-state eq. 5.14 model: the table row and the closed-loop Bode,
+    # checked against numpy (u = K y: A + B_u K C_y, then C_t (jwI - A_cl)^-1 B_w)
+    seed = http.get("/models", params={"name": "eq-5.14-fe-reduced"}).json()["items"][0]["id"]
+    ready(page, f"{server}/ui/models/{seed}/synthesize")
+    page.select_option("#syn-method", "hinf")
+    page.focus("#run-syn")
+    page.keyboard.press("Enter")
+    page.wait_for_function("document.body.dataset.bode === '1'", timeout=120_000)
+    row = page.inner_text("#designs-table tbody tr")
+    assert "yes" in row and "hinf" in row
+    cid = int(page.inner_text("#designs-table tbody tr td"))
+    ctrl = http.get(f"/controllers/{cid}").json()
+    m = http.get(f"/models/{seed}").json()
+    A, B, C = (np.array(m[k]) for k in ("A", "B", "C"))
+    K = np.array(ctrl["controller"]["K"])
+    iy = [m["outputs"].index(y) for y in ctrl["controller"]["inputs"]]
+    Acl = A + B[:, [m["inputs"].index("u")]] @ K @ C[iy, :]
+    want = np.sort_complex(np.array([complex(*p) for p in ctrl["result"]["closed_loop_poles"]]))
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(Acl)), want, rtol=1e-6)
+    tr = page.evaluate("(() => { const d = document.getElementById('plot-bode').data[1]; return [d.x, d.y]; })()")
+    w, mag = np.array(tr[0]), np.array(tr[1])
+    bw, ct = B[:, m["inputs"].index("w")], C[m["outputs"].index("y_t"), :]
+    ref = np.array([abs(ct @ np.linalg.solve(1j * x * np.eye(A.shape[0]) - Acl, bw)) for x in w])
+    np.testing.assert_allclose(mag, ref, rtol=1e-8)
     page.screenshot(path=str(shots / "synthesize.png"), full_page=True)
 
 

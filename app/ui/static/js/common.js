@@ -102,8 +102,11 @@ function download(href, filename) {
 // A plot with PNG / SVG (Plotly.toImage) and CSV (its traces) downloads under it.
 export async function plot(id, traces, layout, { filename } = {}) {
   const div = document.getElementById(id);
-  const base = { margin: { l: 60, r: 20, t: 36, b: 46 }, font: { size: 12 }, legend: { orientation: "h", y: -0.22 } };
-  await Plotly.react(div, traces, { ...base, ...layout }, PLOT_CONFIG);
+  const base = { margin: { l: 64, r: 20, t: 40, b: 56 }, font: { size: 12 }, legend: { orientation: "h", y: -0.3 } };
+  const full = { ...base, ...layout };
+  for (const [k, v] of Object.entries(full))  // Plotly.js 3 takes axis titles only as {text}
+    if (/^[xy]axis\d*$/.test(k) && v && typeof v.title === "string") full[k] = { ...v, title: { text: v.title } };
+  await Plotly.react(div, traces, full, PLOT_CONFIG);
   if (!div.dataset.downloads) {
     div.dataset.downloads = "1";
     const name = filename || id.replace(/^plot-/, "");

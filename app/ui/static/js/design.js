@@ -101,7 +101,7 @@ async function drawStatic() {
     { x: w, y: frfMag(ib), mode: "lines", name: "current K_D", line: { color: "#0b5cad" } },
     { x: w, y: frfPhase(ib), mode: "lines", name: "phase, base", yaxis: "y2", line: { color: "#afb8c1", dash: "dot" }, showlegend: false },
     { x: w, y: frfPhase(ib), mode: "lines", name: "phase", yaxis: "y2", line: { color: "#1a7f37", dash: "dot" } }],
-    { title: { text: `FRF ${S.frf.output}/${S.frf.input} (${S.frf.unit})` }, xaxis: { title: "ω (rad/s)", type: "log" },
+    { title: { text: `FRF ${S.frf.output}/${S.frf.input} (${S.frf.unit})` }, xaxis: { title: "ω (rad/s)", type: "log", anchor: "y2" },
       yaxis: { title: `|G| (${S.frf.unit})`, type: "log", domain: [0.42, 1], range: [Math.log10(lo) - 0.1, Math.log10(hi) + 0.1] },
       yaxis2: { title: "phase (deg)", domain: [0, 0.36], range: [plo - 10, phi + 10] } });
   const n = S.lobes.spindle_speed_rpm;
