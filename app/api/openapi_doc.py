@@ -73,7 +73,8 @@ def install_openapi(app: FastAPI) -> None:
             tags=app.openapi_tags, separate_input_output_schemas=app.separate_input_output_schemas,
         )
         components = schema.setdefault("components", {}).setdefault("schemas", {})
-        for model in [*EXTRA_SCHEMAS, ErrorResponse]:
+        documented: list[type[BaseModel]] = [*EXTRA_SCHEMAS, ErrorResponse]
+        for model in documented:
             js = model.model_json_schema(ref_template="#/components/schemas/{model}")
             for name, sub in js.pop("$defs", {}).items():
                 components.setdefault(name, sub)
