@@ -299,3 +299,25 @@ def test_error_answers_match_the_documented_error_schema(client: TestClient, met
     validator = jsonschema_rs.validator_for(_document_schema(template, method, status))
     assert [e.message for e in validator.iter_errors(r.json())] == []
     assert set(r.json()) == {"error", "detail", "field"}
+
+
+def test_a_multi_level_diagnosis_matches_its_schema(client: TestClient) -> None:
+    """Three excitation levels with a softening mode: the nonlinearity effect (per-level
+    parameters and spreads) and per-level channel figures, through the declared schema."""
+    from tests.engine.diagnose.diagnose_cases import CHANNELS, OMEGA, shifted_mode_response
+
+    model = eq520()
+    levels = []
+    for k, (level, w_mode) in enumerate([(1.0, 542.3), (2.0, 536.0), (4.0, 524.0)]):
+        Gm, sigma = noisy(shifted_mode_response(model, 1, w_mode, 0.0107), np.random.default_rng(20 + k))
+        levels.append({"excitation_level": level, "omega_rad_s": OMEGA.tolist(), "channels": [
+            {"output": o, "input": i, "real": Gm[j].real.tolist(), "imag": Gm[j].imag.tolist(),
+             "std": sigma[j].tolist()} for j, (o, i) in enumerate(CHANNELS)]})
+    call = Recorder(client)
+    mid = call("POST", "/models", json={"name": "eq520", **model.to_dict()})["id"]
+    meas = call("POST", "/measurements", json={"name": "three levels", "levels": levels})["id"]
+    rep = call("POST", f"/models/{mid}/diagnose", json={"measurement_id": meas})
+    nonlinear = [e for e in rep["effects"] if e["kind"] == "nonlinearity"]
+    assert nonlinear and len(nonlinear[0]["parameters"]["per_level"]) == 3
+    assert "per_level" in nonlinear[0]["confidence"]
+    assert {row.get("excitation_level") for row in rep["error_before"]["per_channel"]} == {1.0, 2.0, 4.0}
