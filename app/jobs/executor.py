@@ -17,6 +17,7 @@ workers.
 
 from __future__ import annotations
 
+import atexit
 import logging
 import os
 import threading
@@ -151,6 +152,8 @@ def shared_executor(scheduler: str | None = None) -> Executor:
     with _SHARED_LOCK:
         ex = _SHARED.get(key)
         if ex is None:
+            if not _SHARED:
+                atexit.register(close_shared)  # before the interpreter tears the cluster's threads down
             ex = _SHARED[key] = Executor(scheduler)
         return ex
 
