@@ -32,11 +32,15 @@ def free_port() -> int:
 
 
 @contextmanager
-def live_server(data_dir: Path, timeout_s: float = 60.0) -> Iterator[str]:
-    """Serve the app on a free port; yields its base URL (``http://127.0.0.1:PORT``)."""
+def live_server(data_dir: Path, timeout_s: float = 60.0, **settings: str) -> Iterator[str]:
+    """Serve the app on a free port; yields its base URL (``http://127.0.0.1:PORT``).
+
+    ``settings``: more ``HILSTAB_*`` environment (``AUTH_MODE="token"``...).
+    """
     port = free_port()
     env = {**os.environ, "HILSTAB_DATA_DIR": str(data_dir), "HILSTAB_AUTO_UPGRADE": "true",
-           "HILSTAB_DATABASE_URL": "", "HILSTAB_AUTH_MODE": "none", "PYTHONPATH": str(REPO)}
+           "HILSTAB_DATABASE_URL": "", "HILSTAB_AUTH_MODE": "none", "PYTHONPATH": str(REPO),
+           **{f"HILSTAB_{k}": v for k, v in settings.items()}}
     log = open(data_dir / "server.log", "wb")  # noqa: SIM115 (closed below)
     proc = subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "--factory", "app.api.app:create_app", "--host", "127.0.0.1",

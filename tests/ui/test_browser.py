@@ -302,3 +302,28 @@ def test_session_saved_restored_in_a_fresh_context_and_shared_read_only(browse, 
                                             headers={"content-type": "application/json"})
         assert resp.status == 403 and resp.json()["error"] == "ReadOnlySession" and resp.json()["field"] == "token"
     assert http.get(f"/sessions/{sid}").json()["state"] == saved["state"]
+
+
+def test_a_token_server_asks_for_the_token_once_and_the_pages_then_work(browser: Any, tmp_path: Path,
+                                                                         shots: Path) -> None:
+    from tests.ui.conftest import Recorder
+    from tests.ui.live import live_server
+
+    with live_server(tmp_path, AUTH_MODE="token", API_TOKEN="s3cret-token-for-the-ui-test") as base:
+        rec = Recorder(browser, base)
+        try:
+            page = rec.page()
+            ready(page, f"{base}/ui/")
+            box = page.locator("#messages .error[data-error='Unauthorized']").first
+            assert box.get_attribute("data-field") == "Authorization"
+            page.screenshot(path=str(shots / "token.png"), full_page=True)
+            box.get_by_label("API token").fill("s3cret-token-for-the-ui-test")
+            box.get_by_role("button", name="Use this token").click()
+            page.wait_for_load_state()
+            page.wait_for_selector("body[data-ready='1']")
+            assert page.locator("#messages .error").count() == 0
+            assert page.locator("#models-table tbody tr").count() >= 3  # the reference models
+            assert rec.foreign_requests() == []
+            assert all("status of 401" in m for m in rec.console_errors), rec.console_errors
+        finally:
+            rec.context.close()

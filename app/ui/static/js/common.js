@@ -3,6 +3,8 @@
 
 export const boot = JSON.parse(document.getElementById("boot").textContent);
 
+const TOKEN_KEY = "hilstab-api-token";
+
 export class ApiError extends Error {
   constructor(status, body, path) {
     const code = (body && body.error) || `HTTP ${status}`;
@@ -16,6 +18,8 @@ export class ApiError extends Error {
 // fetch /api/v1<path>; JSON in and out; a refusal becomes an ApiError carrying the field.
 export async function api(method, path, body, { form = false } = {}) {
   const opts = { method, headers: {} };
+  const token = sessionStorage.getItem(TOKEN_KEY);  // servers with HILSTAB_AUTH_MODE=token
+  if (token) opts.headers.authorization = `Bearer ${token}`;
   if (form) { opts.body = body; }
   else if (body !== undefined) { opts.headers["content-type"] = "application/json"; opts.body = JSON.stringify(body); }
   let resp;
@@ -48,10 +52,26 @@ export function errorBox(err, context) {
     box.append(el("strong", { text: context ? `${context}: ` : "" }), el("code", { text: err.code }), ` ${err.detail}`);
     if (err.field) box.append(" — field ", el("code", { class: "field", text: err.field }));
     box.dataset.error = err.code; if (err.field) box.dataset.field = err.field;
+    if (err.status === 401) box.append(tokenForm());
   } else {
     box.append(el("strong", { text: context ? `${context}: ` : "" }), String(err && err.message ? err.message : err));
   }
   return box;
+}
+
+// This server wants a bearer token: ask once, keep it for the tab (sessionStorage), reload.
+function tokenForm() {
+  const id = `token-${Math.random().toString(36).slice(2, 8)}`;
+  const input = el("input", { id, type: "password", autocomplete: "off", size: 28 });
+  const form = el("form", { class: "token-form" }, el("label", { for: id }, "API token "), input,
+    el("button", { type: "submit" }, "Use this token"));
+  form.addEventListener("submit", (e) => {
+    e.preventDefault();
+    if (!input.value.trim()) return;
+    sessionStorage.setItem(TOKEN_KEY, input.value.trim());
+    location.reload();
+  });
+  return form;
 }
 
 export function showError(err, context, target) {
