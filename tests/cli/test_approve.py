@@ -112,3 +112,15 @@ def test_toml_syntax_error_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture
 def test_token_without_server_is_bad_usage(subject_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert approve(write_policy(subject_dir, truth.base_policy()), "--token", "x" * 20) == 2
     assert "--token goes with --server" in capsys.readouterr().err
+
+
+def test_unreachable_server_exits_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    doc = truth.base_policy()
+    doc["subject"] = {"model_id": 1}
+    doc["check"] = doc["check"][:1]
+    p = write_policy(tmp_path, doc)
+    assert approve(p, "--server", "http://127.0.0.1:9") == 2
+    assert "cannot reach http://127.0.0.1:9" in capsys.readouterr().err
+    doc["subject"] = {"measurement_id": 1}
+    assert approve(write_policy(tmp_path, doc), "--server", "http://127.0.0.1:9") == 2
+    assert "(subject.model_id)" in capsys.readouterr().err
