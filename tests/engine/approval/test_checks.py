@@ -235,3 +235,20 @@ def test_verdict_is_approved_only_when_every_check_passes() -> None:
     assert evaluate(policy, sub).verdict == "approved"
     policy2 = parse_policy({"name": "t", "subject": SUBJECT, "check": [{"kind": "stable"}, {"kind": "b_max", "min": 190}]})
     assert evaluate(policy2, sub).verdict == "rejected"
+
+
+def test_controller_with_states_closed_loop_poles_by_direct_assembly() -> None:
+    """A filtered derivative feedback xk' = -a xk + a dy_a, u = -g xk (a dynamic controller)."""
+    a, g = 2000.0, 10.0
+    doc = {"controller": {"A": [[-a]], "B": [[0.0, 0.0, a, 0.0]], "C": [[-g]], "D": [[0.0, 0.0, 0.0, 0.0]],
+                          "inputs": truth.OUTPUTS, "outputs": ["u"]}}
+    policy = parse_policy({"name": "t", "subject": {"model": "m", "controller": "c"},
+                           "check": [{"kind": "controller", "min_b_max": 200.0}, {"kind": "stable"}]})
+    ctrl, stable = evaluate(policy, Subject(model(), controller=ControllerSpec.from_dict(doc))).to_dict()["checks"]
+    A, B = truth.matrices()
+    Acl = np.block([[A, B[:, [0]] * -g], [a * np.eye(4)[[2]], np.array([[-a]])]])
+    expect = float(np.max(np.linalg.eigvals(Acl).real))
+    assert ctrl["passed"] and stable["passed"]
+    assert ctrl["value"]["max_real_part"] == pytest.approx(expect, rel=1e-9)
+    assert stable["evidence"]["closed_loop_max_real_part"] == pytest.approx(expect, rel=1e-9)
+    assert "(1 states" in ctrl["detail"]
