@@ -202,6 +202,18 @@ def test_diagnosis_page_finds_the_known_delay_in_a_dropped_csv(browse, server: s
     assert http.get(f"/models/{aug}").json()["source"] == "augmented"
     page.screenshot(path=str(shots / "diagnose.png"), full_page=True)
 
+    # the saved view restores from the stored report (no second diagnosis, no new model)
+    page.fill("#session-name", "delay found")
+    page.click("#session-save")
+    page.wait_for_selector("#session-link")
+    url = page.get_attribute("#session-link", "href")
+    n_models = http.get("/models").json()["total"]
+    p2 = browse().page()
+    ready(p2, f"{server}{url}")
+    assert p2.eval_on_selector_all("#effects-table tbody tr", "rs => rs.map(r => r.dataset.kind)") == kinds
+    assert p2.input_value("#unit-length") == "mm"
+    assert http.get("/models").json()["total"] == n_models
+
 
 def test_model_page_and_synthesis_error_names_the_field(browse, server: str, http: httpx.Client,
                                                          rig: dict[str, Any], shots: Path) -> None:

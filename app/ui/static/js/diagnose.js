@@ -122,6 +122,7 @@ async function run(ev) {
 async function main() {
   setupSession({
     getState: () => ({ page: "diagnose", model_id: Number($("diag-model").value) || null, measurement_id: lastMeasurement,
+      analysis_id: lastReport ? lastReport.analysis.analysis_id : null,
       units: { length: $("unit-length").value, force: $("unit-force").value, time: $("unit-time").value } }),
     applyState: (st) => { pendingState = st; },
   });
@@ -135,13 +136,15 @@ async function main() {
     const st = pendingState;
     if (st.model_id) $("diag-model").value = String(st.model_id);
     for (const k of ["length", "force", "time"]) if (st.units && st.units[k]) $(`unit-${k}`).value = st.units[k];
-    if (st.measurement_id && st.model_id) {
+    if (Number.isInteger(st.analysis_id) && st.model_id) {
       try {
-        const rep = await api("POST", `/models/${st.model_id}/diagnose`, { measurement_id: st.measurement_id });
-        lastMeasurement = st.measurement_id;
+        // the stored report (a read: a restored or shared view never runs the diagnosis again)
+        const stored = await api("GET", `/analyses/${st.analysis_id}`);
+        const rep = { ...stored.result, analysis: { analysis_id: stored.id, duration_ms: stored.duration_ms } };
+        lastReport = rep; lastMeasurement = stored.measurement_id;
         modelUnits = (await api("GET", `/models/${st.model_id}`)).units;
         showReport(rep, st.model_id);
-        await residualPlots(st.model_id, rep.augmented_model_id, await api("GET", `/measurements/${st.measurement_id}`));
+        await residualPlots(st.model_id, rep.augmented_model_id, await api("GET", `/measurements/${stored.measurement_id}`));
       } catch (e) { showError(e, "Restoring the diagnosis"); }
     }
   }
