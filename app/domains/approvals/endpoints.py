@@ -4,16 +4,16 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Path, Query, Response, status
+from fastapi import APIRouter, Header, Query, Response, status
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import ModelId, PageDep, path_id
 from app.domains.approvals import service
 from app.domains.approvals.schemas import ApprovalCreate, ApprovalList, ApprovalRead
-from app.domains.validation import MAX_ID
 
 router = APIRouter(tags=["approvals"])
 
-ModelId = Annotated[int, Path(ge=1, le=MAX_ID, description="Model id.")]
+ApprovalId = Annotated[int, path_id("Approval id.")]
 PolicyName = Annotated[str | None, Query(max_length=200, description="Only approvals by this policy name.")]
 
 #: Badges are cheap to recompute but are fetched by every page view of a README.
@@ -29,18 +29,17 @@ def create_approval(body: ApprovalCreate, session: SessionDep, settings: Setting
 
 
 @router.get("/approvals/{approval_id}", response_model=ApprovalRead)
-def get_approval(approval_id: Annotated[int, Path(ge=1, le=MAX_ID)], session: SessionDep) -> ApprovalRead:
+def get_approval(approval_id: ApprovalId, session: SessionDep) -> ApprovalRead:
     """A stored approval: verdict, every check, the policy and its hash, the engine version, the time."""
     return service.get(session, approval_id)
 
 
 @router.get("/models/{model_id}/approvals", response_model=ApprovalList)
 def model_approvals(
-    model_id: ModelId, session: SessionDep, settings: SettingsDep, policy: PolicyName = None,
-    limit: Annotated[int, Query(ge=1)] = 50, offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0,
+    model_id: ModelId, session: SessionDep, settings: SettingsDep, page: PageDep, policy: PolicyName = None,
 ) -> ApprovalList:
     """A model's approval history, newest first."""
-    return service.history(session, settings, model_id, policy=policy, limit=limit, offset=offset)
+    return service.history(session, settings, model_id, policy=policy, limit=page.limit, offset=page.offset)
 
 
 @router.get("/models/{model_id}/badge.svg", response_class=Response,

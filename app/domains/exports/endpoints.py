@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, Response
+from fastapi import APIRouter, Query, Response
 
 from app.api.deps import SessionDep
+from app.api.params import ControllerId, MeasurementId, ModelId
 from app.domains.exports import service
 from app.domains.exports.schemas import (
     DiscretizeRead,
@@ -14,11 +15,8 @@ from app.domains.exports.schemas import (
     MeasurementExportFormat,
     ModelExportFormat,
 )
-from app.domains.validation import MAX_ID
 
 router = APIRouter(tags=["exports"])
-
-Id = Annotated[int, Path(ge=1, le=MAX_ID)]
 
 
 def _file(content: bytes, media: str, filename: str) -> Response:
@@ -34,7 +32,7 @@ def _binary(*media: str) -> dict[int | str, dict[str, Any]]:
 @router.get("/models/{model_id}/export", response_class=Response,
             responses=_binary("application/x-matlab-data", "text/x-python", "application/json"))
 def export_model(
-    model_id: Id, session: SessionDep,
+    model_id: ModelId, session: SessionDep,
     format: Annotated[ModelExportFormat, Query(description="mat, python-control (.py) or json.")] = "json",
 ) -> Response:
     """The model as a MATLAB .mat (A, B, C, D, names, units), a python-control .py or the JSON body."""
@@ -44,7 +42,7 @@ def export_model(
 @router.get("/measurements/{measurement_id}/export", response_class=Response,
             responses=_binary("application/octet-stream", "text/csv"))
 def export_measurement(
-    measurement_id: Id, session: SessionDep,
+    measurement_id: MeasurementId, session: SessionDep,
     format: Annotated[MeasurementExportFormat, Query(description="uff58, csv (long) or csv-wide.")] = "csv",
 ) -> Response:
     """The measurement as UFF dataset 58 records, the long CSV or the wide CSV."""
@@ -53,7 +51,7 @@ def export_measurement(
 
 @router.post("/controllers/{controller_id}/discretize", response_model=DiscretizeRead,
              responses=_binary("application/x-matlab-data"))
-def discretize_controller(controller_id: Id, body: DiscretizeRequest, session: SessionDep) -> Any:
+def discretize_controller(controller_id: ControllerId, body: DiscretizeRequest, session: SessionDep) -> Any:
     """Sample a stored controller for the real-time target: matrices, poles, the sampled loop's b_max, C99 code."""
     if body.format == "mat":
         content, name = service.discretize_mat(session, controller_id, body)

@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Path, Query, Response, status
 
 from app.api.deps import SessionDep, SettingsDep
+from app.api.params import PageDep, RigId, path_id
 from app.domains.sessions import design, service
 from app.domains.sessions.schemas import (
     DesignModelRead,
@@ -21,12 +22,10 @@ from app.domains.sessions.schemas import (
     SharedSessionRead,
     ShareRead,
 )
-from app.domains.validation import MAX_ID
 
 router = APIRouter(tags=["sessions"])
 
-SessionId = Annotated[int, Path(ge=1, le=MAX_ID, description="Session id.")]
-RigId = Annotated[int, Path(ge=1, le=MAX_ID, description="Rig (version) id.")]
+SessionId = Annotated[int, path_id("Session id.")]
 Token = Annotated[str, Path(min_length=1, max_length=200, description="The share token of a read-only link.")]
 
 
@@ -42,13 +41,13 @@ def create_session(body: SessionCreate, session: SessionDep, response: Response)
 def list_sessions(
     session: SessionDep,
     settings: SettingsDep,
+    page: PageDep,
     name_contains: Annotated[str | None, Query(max_length=200, description="Case-insensitive part of the name.")]
     = None,
-    limit: Annotated[int, Query(ge=1, description="Page size.")] = 50,
-    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="Sessions to skip.")] = 0,
 ) -> SessionList:
     """List design sessions, oldest first."""
-    return service.list_page(session, settings, name_contains=name_contains, limit=limit, offset=offset)
+    return service.list_page(session, settings, name_contains=name_contains, limit=page.limit,
+                             offset=page.offset)
 
 
 @router.get("/sessions/{session_id}", response_model=SessionRead)
