@@ -75,7 +75,9 @@ def test_identify_stores_the_model_and_returns_the_contract(client: TestClient) 
     # the stored model is the one the report describes: its poles are the reported ones
     poles = client.get(f"/api/v1/models/{body['model_id']}/poles").json()["poles"]
     wn_stored = sorted({round(p["omega_n_rad_s"], 6) for p in poles})
-    np.testing.assert_allclose(wn_stored, sorted(w for w, _ in got), rtol=1e-9)
+    # round(., 6) (to pair the conjugates) moves each value by up to 5e-7 rad/s; both lists are
+    # eigenvalues of the same stored 4-state A (round-off ~1e-13 relative)
+    np.testing.assert_allclose(wn_stored, sorted(w for w, _ in got), rtol=1e-12, atol=5e-7)
 
 
 def test_measured_output_form_with_velocity_outputs(client: TestClient) -> None:

@@ -63,6 +63,8 @@ def test_magnitude_phase_columns(client: TestClient) -> None:
     text = csv_text(["1,y,u,2.0,90", "2,y,u,1.0,-180"], "omega_rad_s,output,input,magnitude,phase_deg")
     mid = upload(client, text).json()["id"]
     ch = client.get(f"/api/v1/measurements/{mid}").json()["channels"][0]
+    # magnitude * cos/sin(phase in rad): pi/180 rounded leaves e.g. sin(pi) = 1.2e-16 per unit
+    # magnitude (mag <= 2 here, a few ulp): 1e-15
     np.testing.assert_allclose(ch["real"], [0.0, -1.0], atol=1e-15)
     np.testing.assert_allclose(ch["imag"], [2.0, 0.0], atol=1e-15)
 
