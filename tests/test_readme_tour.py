@@ -38,7 +38,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
-TOUR_TIMEOUT_S = 420.0  # about 45 s on a quiet 2-core machine, 175 s at load 10; a safety limit
+TOUR_TIMEOUT_S = 600.0  # a hang detector: 56 steps took 313 s at load 15 on 2 cores (CLI start-up dominates)
 MARKER = "@@hilstab-tour-step-{}@@"
 MARKER_RE = re.compile(r"\n?@@hilstab-tour-step-\d+@@ ([0-9.]+)\n")
 EXPECT_OWN_LINE = re.compile(r"^\s*# =>\s?(.*)$")
