@@ -37,9 +37,12 @@ from app.domains.sessions.schemas import (
     SharedSessionRead,
     ShareRead,
 )
+from app.domains.validation import MAX_ID
 
 #: Largest stored state, bytes of compact JSON (a view, not a data store).
 MAX_STATE_BYTES = 256_000
+#: The id a page's state must name (``/ui/rigs/{rig_id}/design``, ``/ui/models/{model_id}``...).
+NEEDS = {"design": "rig_id", "model": "model_id", "synthesize": "model_id"}
 
 
 class ReadOnlySessionError(ServiceError):
@@ -61,6 +64,12 @@ def _check_state(state: dict[str, Any]) -> dict[str, Any]:
     page = state.get("page")
     if page is not None and page not in PAGES:
         raise InvalidRequestError(f"state.page must be one of {', '.join(PAGES)}; got {page!r}", field="state.page")
+    key = NEEDS.get(page) if isinstance(page, str) else None
+    if key is not None:
+        value = state.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_ID:
+            raise InvalidRequestError(f"a {page} session needs state.{key}, the id of the object in view",
+                                      field=f"state.{key}")
     try:
         size = len(json.dumps(state, separators=(",", ":"), allow_nan=False).encode())
     except ValueError:
