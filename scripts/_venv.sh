@@ -33,9 +33,11 @@ check_lock() {
     "$VENV/bin/python" scripts/lockfile.py check
 }
 
-# the stamp of one lock: its content and pyproject.toml (entry points, package data of -e .)
+# the stamp of one lock: its content and the parts of pyproject.toml that `pip install -e .`
+# depends on ([project], [build-system], [tool.setuptools]: entry points, package data)
 lock_stamp() {
-    cat "requirements/$1.txt" pyproject.toml | sha256sum | cut -d' ' -f1
+    { cat "requirements/$1.txt"; "$VENV/bin/python" scripts/lockfile.py install-inputs; } |
+        sha256sum | cut -d' ' -f1
 }
 
 # install_locked runtime|dev: pip install --require-hashes the lock, then hilstab itself

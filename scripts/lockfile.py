@@ -16,6 +16,7 @@ package at different versions.
     python scripts/lockfile.py digest        the current digest
     python scripts/lockfile.py check         exit 1 with the reasons when a lock is stale
     python scripts/lockfile.py build-inputs  [build-system].requires, one a line (for lock.sh)
+    python scripts/lockfile.py install-inputs  what `pip install -e .` depends on (for the stamp)
 """
 
 from __future__ import annotations
@@ -64,6 +65,19 @@ def dependency_tables(pyproject: Path) -> dict[str, object]:
         "build-system.requires": sorted(
             s.strip() for s in data.get("build-system", {}).get("requires", [])),
     }
+
+
+def install_inputs(pyproject: Path) -> str:
+    """The tables an editable install of hilstab depends on, as canonical JSON.
+
+    [project] (dependencies, entry points, version), [build-system] and [tool.setuptools]
+    (packages, package data); a change elsewhere ([tool.ruff], [tool.pytest...]) needs no
+    reinstall.
+    """
+    data = tomllib.loads(pyproject.read_text())
+    parts = {"project": data.get("project", {}), "build-system": data.get("build-system", {}),
+             "tool.setuptools": data.get("tool", {}).get("setuptools", {})}
+    return json.dumps(parts, sort_keys=True, separators=(",", ":"))
 
 
 def dependency_digest(pyproject: Path) -> str:
@@ -156,6 +170,9 @@ def main(argv: list[str]) -> int:
     command = argv[0] if argv else "check"
     if command == "digest":
         print(dependency_digest(REPO / "pyproject.toml"))
+        return 0
+    if command == "install-inputs":
+        print(install_inputs(REPO / "pyproject.toml"))
         return 0
     if command == "build-inputs":
         data = tomllib.loads((REPO / "pyproject.toml").read_text())

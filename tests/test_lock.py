@@ -143,8 +143,9 @@ def test_the_scripts_and_the_image_install_the_lock() -> None:
     assert "pip install ." not in dockerfile  # an unlocked resolve from pyproject.toml
 
 
-FAKE_PYTHON = """#!/bin/sh
+FAKE_PYTHON = f"""#!/bin/sh
 if [ "$1" = "-c" ]; then exit 0; fi
+case "$1" in *lockfile.py) exec {sys.executable} "$@";; esac
 echo "$@" >> "$PIP_LOG"
 """
 
@@ -180,6 +181,12 @@ def test_install_runs_once_per_lock_and_again_when_it_changes(repo_copy: Path) -
     assert len(run_install(repo_copy, venv, "dev")) == 2   # a changed lock installs again
     other = fake_venv(repo_copy / "fresh-venv")            # a fresh clone's new venv
     assert "--require-hashes -r requirements/runtime.txt" in run_install(repo_copy, other, "runtime")[0]
-    with (repo_copy / "pyproject.toml").open("a") as f:
-        f.write("\n[tool.hilstab-test]\nsetting = 1\n")     # entry points or package data may change
+    pyproject = repo_copy / "pyproject.toml"
+    with pyproject.open("a") as f:
+        f.write("\n[tool.hilstab-test]\nsetting = 1\n")     # a tool's settings: no reinstall
+    assert run_install(repo_copy, other, "runtime") == []
+    text = pyproject.read_text()                             # a new entry point: reinstall
+    anchor = 'hilstab = "app.cli.main:main"'
+    assert text.count(anchor) == 1
+    pyproject.write_text(text.replace(anchor, anchor + '\nhilstab-test = "app.cli.main:main"'))
     assert len(run_install(repo_copy, other, "runtime")) == 2
