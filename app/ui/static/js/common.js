@@ -52,7 +52,7 @@ export function errorBox(err, context) {
     box.append(el("strong", { text: context ? `${context}: ` : "" }), el("code", { text: err.code }), ` ${err.detail}`);
     if (err.field) box.append(" — field ", el("code", { class: "field", text: err.field }));
     box.dataset.error = err.code; if (err.field) box.dataset.field = err.field;
-    if (err.status === 401) box.append(tokenForm());
+    if (err.status === 401 && !document.querySelector(".token-form")) box.append(tokenForm());  // one form a page
   } else {
     box.append(el("strong", { text: context ? `${context}: ` : "" }), String(err && err.message ? err.message : err));
   }
