@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 from pathlib import Path
@@ -43,3 +44,26 @@ def test_dockerfile_copies_what_exists() -> None:
         if line.startswith("COPY "):
             for src in line.split()[1:-1]:
                 assert (REPO / src).exists(), src
+
+
+def test_a_hung_test_fails_on_the_per_test_timeout(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+    import tomllib
+
+    options = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    assert 60 <= int(options["timeout"]) <= 900  # a hang fails long before CI's 90 minutes
+    (tmp_path / "test_hang.py").write_text("import time\n\ndef test_hangs():\n    time.sleep(60)\n")
+    # the same plugin with a 1 s limit: the sleeping test fails instead of running on
+    # (only that plugin loaded: the others' start-up is what takes time here)
+    env = dict(os.environ, PYTEST_DISABLE_PLUGIN_AUTOLOAD="1")
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "pytest_timeout",
+                          "-o", "timeout=1", str(tmp_path / "test_hang.py")], capture_output=True, text=True,
+                         timeout=50, cwd=tmp_path, env=env)
+    assert run.returncode == 1 and "Timeout" in run.stdout, run.stdout[-2000:]
+
+
+def test_the_test_command_installs_chromium_for_the_browser_tests() -> None:
+    body = (REPO / "scripts" / "test.sh").read_text()
+    assert "[ ! -x /usr/bin/chromium ]" in body and "apt-get install -y -qq chromium" in body
+    assert body.index("apt-get install -y -qq chromium") < body.index("-m pytest")
