@@ -13,18 +13,22 @@ echo "== lock (requirements/*.txt match pyproject.toml)" >&2
 check_lock
 install_locked dev
 
-if [ ! -x /usr/bin/chromium ]; then
+# the browser tests drive Debian's chromium; install it when it is missing (as root), else
+# say how (a failure under CI=true, where the browser tests must run)
+ensure_chromium() {
+    local chromium="${HILSTAB_CHROMIUM:-/usr/bin/chromium}"
+    [ ! -x "$chromium" ] || return 0
     if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
         echo "== installing Debian's chromium (the browser tests drive it)" >&2
-        export DEBIAN_FRONTEND=noninteractive
-        apt-get update -qq
-        apt-get install -y -qq chromium >/dev/null
+        DEBIAN_FRONTEND=noninteractive apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
     else
-        echo "test.sh: /usr/bin/chromium is missing and the browser tests need it;" \
+        echo "test.sh: $chromium is missing and the browser tests need it;" \
             "install it as root: apt-get install -y chromium" >&2
-        if [ "${CI:-}" = true ]; then exit 1; fi
+        if [ "${CI:-}" = true ]; then return 1; fi
     fi
-fi
+}
+ensure_chromium
 
 echo "== ruff" >&2
 "$VENV/bin/ruff" check .

@@ -63,7 +63,37 @@ def test_a_hung_test_fails_on_the_per_test_timeout(tmp_path: Path) -> None:
     assert run.returncode == 1 and "Timeout" in run.stdout, run.stdout[-2000:]
 
 
-def test_the_test_command_installs_chromium_for_the_browser_tests() -> None:
+def _ensure_chromium(tmp_path: Path, chromium: Path, uid: int, ci: str = "") -> tuple[int, str, list[str]]:
+    """Run test.sh's ensure_chromium with stand-ins for apt-get and id; (status, stderr, apt calls)."""
+    import subprocess
+
     body = (REPO / "scripts" / "test.sh").read_text()
-    assert "[ ! -x /usr/bin/chromium ]" in body and "apt-get install -y -qq chromium" in body
-    assert body.index("apt-get install -y -qq chromium") < body.index("-m pytest")
+    function = re.search(r"^ensure_chromium\(\) \{\n.*?^\}\n", body, re.S | re.M)
+    assert function, "test.sh defines ensure_chromium"
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir(exist_ok=True)
+    log = tmp_path / "apt.log"
+    for name, script in (("apt-get", f'#!/bin/sh\necho "$@" >> {log}\n'), ("id", f"#!/bin/sh\necho {uid}\n")):
+        (bin_dir / name).write_text(script)
+        (bin_dir / name).chmod(0o755)
+    env = dict(os.environ, PATH=f"{bin_dir}:{os.environ['PATH']}", HILSTAB_CHROMIUM=str(chromium), CI=ci)
+    run = subprocess.run(["bash", "-c", function.group(0) + "ensure_chromium"], env=env, capture_output=True,
+                         text=True, timeout=30)
+    calls = log.read_text().splitlines() if log.exists() else []
+    log.unlink(missing_ok=True)
+    return run.returncode, run.stderr, calls
+
+
+def test_the_test_command_installs_chromium_when_it_is_missing(tmp_path: Path) -> None:
+    body = (REPO / "scripts" / "test.sh").read_text()
+    assert body.index("\nensure_chromium\n") < body.index("-m pytest")
+    missing = tmp_path / "no-chromium"
+    status, _, calls = _ensure_chromium(tmp_path, missing, uid=0)
+    assert status == 0 and calls == ["update -qq", "install -y -qq chromium"]
+    present = tmp_path / "chromium"
+    present.write_text("#!/bin/sh\n")
+    present.chmod(0o755)
+    assert _ensure_chromium(tmp_path, present, uid=0)[2] == []           # there already: nothing
+    status, err, calls = _ensure_chromium(tmp_path, missing, uid=1000)  # not root: say how
+    assert status == 0 and calls == [] and "apt-get install -y chromium" in err
+    assert _ensure_chromium(tmp_path, missing, uid=1000, ci="true")[0] == 1
