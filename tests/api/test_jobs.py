@@ -204,3 +204,37 @@ def test_jobs_left_running_are_interrupted_at_start_up(make_client) -> None:
     assert job["status"] == "interrupted" and job["finished_at"] is not None
     assert job["error"]["error"] == "Interrupted" and "submit it again" in job["error"]["detail"]
     assert job["progress"]["done"] == 3
+
+
+def test_existing_long_endpoints_run_as_jobs(client: TestClient, row_counts) -> None:
+    from tests.api.test_identification import upload
+
+    mid = upload(client)
+    r = client.post(f"/api/v1/measurements/{mid}/identify", json={"order": "auto", "max_order": 6,
+                                                                    "run_as_job": True})
+    assert r.status_code == 202, r.text
+    assert r.headers["location"] == r.json()["status_url"]
+    job = wait(client, r.json()["id"])
+    assert job["status"] == "done" and job["kind"] == "identify", job
+    direct = client.post(f"/api/v1/measurements/{mid}/identify", json={"order": "auto", "max_order": 6})
+    assert direct.status_code == 201
+    assert job["result"]["fit"]["order"] == direct.json()["fit"]["order"]
+    assert client.get(f"/api/v1/models/{job['result']['model_id']}").status_code == 200
+    again = client.post(f"/api/v1/measurements/{mid}/identify", json={"order": "auto", "max_order": 6,
+                                                                        "run_as_job": True})
+    assert again.json()["status"] == "done"  # the identical job's stored answer
+
+    rig_id = rig(client)
+    r = client.post(f"/api/v1/rigs/{rig_id}/pd-optimum", json={"points": 11, "run_as_job": True})
+    assert r.status_code == 202, r.text
+    job = wait(client, r.json()["id"])
+    assert job["status"] == "done", job
+    direct = client.post(f"/api/v1/rigs/{rig_id}/pd-optimum", json={"points": 11})
+    assert direct.status_code == 200
+    assert direct.json()["analysis"]["cached"] is True  # the job stored the same analysis
+    assert job["analysis_id"] == direct.json()["analysis"]["analysis_id"]
+    before = row_counts()
+    r = client.post("/api/v1/rigs/999/pd-optimum", json={"run_as_job": True})
+    assert r.status_code == 404 and row_counts() == before
+    r = client.post("/api/v1/models/999/diagnose", json={"measurement_id": mid, "run_as_job": True})
+    assert r.status_code == 404 and row_counts() == before

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import ModelId, RigId
 from app.domains.analyses import stability_service as service
+from app.domains.analyses.service import Subjects
 from app.domains.analyses.stability_schemas import (
     PDOptimumRead,
     PDOptimumRequest,
@@ -20,6 +21,8 @@ from app.domains.analyses.stability_schemas import (
     StabilityRead,
     StabilityRequest,
 )
+from app.domains.jobs.endpoints import JOB_ACCEPTED, run_as_job
+from app.domains.rigs.service import checked_description
 
 router = APIRouter(tags=["stability"])
 
@@ -42,8 +45,12 @@ def rig_root_locus(rig_id: RigId, body: RigRootLocusRequest, session: SessionDep
     return service.rig_root_locus(session, rig_id, body, settings)
 
 
-@router.post("/rigs/{rig_id}/pd-optimum", response_model=PDOptimumRead)
+@router.post("/rigs/{rig_id}/pd-optimum", response_model=PDOptimumRead, responses=JOB_ACCEPTED)
 def rig_pd_optimum(rig_id: RigId, body: PDOptimumRequest, session: SessionDep,
-                    settings: SettingsDep) -> dict[str, Any]:
+                    settings: SettingsDep, request: Request) -> Any:
     """K_D of maximal tool-mode damping and of maximal b_max, b_max there and at the base design, curves."""
+    if body.run_as_job:  # issue 14
+        checked_description(session, rig_id, settings)
+        return run_as_job(session, request, "pd_optimum", body,
+                          lambda s, b: service.rig_pd_optimum(s, rig_id, b, settings), Subjects(rig_id=rig_id))
     return service.rig_pd_optimum(session, rig_id, body, settings)

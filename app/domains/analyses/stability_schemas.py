@@ -96,6 +96,8 @@ class PDOptimumRequest(BaseModel):
     points: int = Field(default=41, ge=3, le=401, description="K_D grid of the curves.")
     output: Name = "y_t"
     input: Name = "w"
+    run_as_job: bool = Field(default=False, description="Run as a background job: 202 with the job "
+                             "(GET /api/v1/jobs/{id} for progress and the result).")
 
 
 # ------------------------------------------------------------------ answers

@@ -26,6 +26,8 @@ class DiagnoseRequest(BaseModel):
         default=None, description="For a model built from a stored rig: JSON paths of the rig parameters "
         "parameter_error may move (default: the materials' E_Pa and the actuators' ks/kp/kd).")
     name: str | None = Field(default=None, max_length=200, description="Name of the stored augmented model.")
+    run_as_job: bool = Field(default=False, description="Run as a background job: 202 with the job "
+                             "(GET /api/v1/jobs/{id} for progress and the result).")
 
 
 #: A JSON scalar of an effect's parameters (a name, a number, a flag).

@@ -39,6 +39,8 @@ class IdentifyRequest(BaseModel):
     n_averages: float | None = Field(
         default=None, gt=0, description="Averages behind the coherence column, for the noise level.")
     name: Text | None = Field(default=None, max_length=200, description="Name of the stored model.")
+    run_as_job: bool = Field(default=False, description="Run as a background job: 202 with the job "
+                             "(GET /api/v1/jobs/{id} for progress and the result).")
 
 
 class ChannelFit(ResponseModel):

@@ -2,17 +2,52 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse, PlainTextResponse, StreamingResponse
+from pydantic import BaseModel
+from sqlalchemy.orm import Session
 
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import PageDep, path_id
+from app.db.tables import Job
+from app.domains.analyses.service import Subjects
 from app.domains.jobs import service
 from app.domains.jobs.schemas import JobCreate, JobCreated, JobKind, JobList, JobRead, JobStatus
 
 router = APIRouter(prefix="/jobs", tags=["jobs"])
+
+#: ``responses=`` of an endpoint that accepts ``"run_as_job": true``.
+JOB_ACCEPTED: dict[int | str, dict[str, Any]] = {
+    202: {"model": JobCreated, "description": "With run_as_job: the queued job (its URL also in Location)."}}
+
+
+def accepted(row: Job) -> JSONResponse:
+    """202 ``{"id", "status_url", "status"}`` with ``Location``."""
+    url = service.status_url(row.id)
+    return JSONResponse({"id": row.id, "status_url": url, "status": row.status}, status_code=202,
+                        headers={"Location": url})
+
+
+def run_as_job(session: Session, request: Request, kind: str, body: BaseModel,
+               call: Callable[[Session, Any], Any], subjects: Subjects) -> JSONResponse:
+    """Queue ``call(session, body)`` (an endpoint's service call) as a job: 202 with the job.
+
+    ``body`` goes to the call with ``run_as_job`` false; the job's params are the body
+    without it. Check the subject before calling this (a 404 stores nothing).
+    """
+    params = body.model_copy(update={"run_as_job": False})
+    doc = params.model_dump(mode="json", exclude={"run_as_job"})
+
+    def answer(s: Session) -> dict[str, Any]:
+        out = call(s, params)
+        return out.model_dump(mode="json") if isinstance(out, BaseModel) else dict(out)
+
+    row = service.submit_call(session, request.app.state, kind, doc, answer, subjects)
+    session.flush()
+    return accepted(row)
 
 JobId = Annotated[int, path_id("Job id.")]
 
@@ -22,9 +57,7 @@ def submit(body: JobCreate, request: Request, session: SessionDep) -> JSONRespon
     """Queue a job (robust_bmax, milling_chart, sweep): 202 with its id and status URL (also Location)."""
     row = service.submit(session, request.app.state, body)
     session.flush()
-    url = service.status_url(row.id)
-    return JSONResponse({"id": row.id, "status_url": url, "status": row.status}, status_code=202,
-                        headers={"Location": url})
+    return accepted(row)
 
 
 @router.get("", response_model=JobList)

@@ -347,28 +347,37 @@ def _submit(session: Session, state: Any, body: RobustBmaxJob | MillingChartJob 
 
 
 def submit_call(session: Session, state: Any, kind: str, params: Mapping[str, Any],
-                call: Callable[[Session], Mapping[str, Any]], *, model_id: int | None = None,
-                rig_id: int | None = None) -> Job:
+                call: Callable[[Session], Mapping[str, Any]], subjects: Subjects) -> Job:
     """Queue an existing endpoint's service call as a job (``"run_as_job": true``).
 
-    ``call(session)`` is the endpoint's service function in the job's own transaction; it
-    stores its analysis as usual and its answer's ``analysis.analysis_id`` is recorded.
-    The subject was already checked by the caller (404 before anything is stored).
+    ``call(session)`` is the endpoint's service function in the job's own transaction,
+    giving the endpoint's JSON answer. A service that stores its answer as an analysis
+    (``analysis.analysis_id`` in it: diagnosis, PD optimum) has that analysis recorded;
+    any other answer (identification) is stored as an analysis of ``kind`` here, so an
+    identical job is answered from the store at submission. The subject was checked by
+    the caller (404 before anything is stored).
     """
     doc = dict(plain(dict(params)))
-    h = request_hash(kind, Subjects(model_id=model_id, rig_id=rig_id), doc)
-    row = repo.add(session, Job(kind=kind, status="queued", params=doc, request_hash=h, model_id=model_id,
-                                rig_id=rig_id, progress_done=0, progress_total=1, stage="queued"))
+    h = request_hash(kind, subjects, doc)
+    row = Job(kind=kind, status="queued", params=doc, request_hash=h, model_id=subjects.model_id,
+              rig_id=subjects.rig_id, progress_done=0, progress_total=1, stage="queued")
+    stored = analyses_repo.find(session, kind, h)
+    if stored is not None:
+        now = utcnow()
+        row.status, row.analysis_id, row.stage, row.progress_done = "done", stored.id, "done", 1
+        row.created_at, row.started_at, row.finished_at, row.updated_at = now, now, now, now
+        return repo.add(session, row)
+    repo.add(session, row)
     m = manager_of(state)
 
     def compute(ctx: _Context) -> int:
         ctx.progress(Progress(0, 1, "running"))
         with m.sessions.begin() as s:
-            answer = call(s)
-        meta = answer.get("analysis") if isinstance(answer, Mapping) else None
-        if not isinstance(meta, Mapping) or "analysis_id" not in meta:
-            raise RuntimeError(f"the {kind} service gave no stored analysis")
-        return int(meta["analysis_id"])
+            answer = dict(call(s))
+            meta = answer.get("analysis")
+            if isinstance(meta, Mapping) and "analysis_id" in meta:
+                return int(meta["analysis_id"])
+            return cached_analysis(s, kind, subjects, doc, lambda: answer).id
 
     m.start(row.id, compute)
     return row
