@@ -40,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -344,6 +345,26 @@ class SampledLoop:
             out[k] = (self.C @ np.linalg.solve(z * np.eye(n) - self.A, self.B))[0, 0] + self.D[0, 0]
         return out
 
+    @cached_property
+    def _modal(self) -> tuple[ComplexArray, ComplexArray] | None:
+        """(eigenvalues, residues) of the cutting channel when the eigenvectors are well conditioned."""
+        lam, V = np.linalg.eig(self.A)
+        if not np.all(np.isfinite(V)) or np.linalg.cond(V) > MODAL_COND_MAX:
+            return None
+        res = (self.C @ V)[0] * np.linalg.solve(V, self.B.astype(np.complex128))[:, 0]
+        return np.asarray(lam, dtype=np.complex128), np.asarray(res, dtype=np.complex128)
+
+    def fast_response(self, omega_rad_s: npt.ArrayLike) -> ComplexArray:
+        """G_d(e^{j omega T}) by the modal sum (direct solves when the eigenvectors are ill-conditioned)."""
+        modal = self._modal
+        if modal is None:
+            return self.response(omega_rad_s)
+        lam, res = modal
+        w = np.atleast_1d(np.asarray(omega_rad_s, dtype=np.float64))
+        z = np.exp(1j * w * self.sample_time_s)
+        return np.asarray((res[None, :] / (z[:, None] - lam[None, :])).sum(axis=1) + self.D[0, 0],
+                          dtype=np.complex128)
+
 
 def sampled_loop(
     sys: StateSpace, ctrl: DiscreteController, cutting_output: str = "y_t", cutting_input: str = "w",
@@ -442,7 +463,9 @@ def sampled_b_max(loop: SampledLoop) -> SampledBMax:
     The grid is placed by the loop's poles mapped to the s-plane (s = ln z / T) with
     :func:`app.engine.stability.bmax.omega_grid`, cut at Nyquist and filled uniformly;
     every local minimum of Re G_d on it is refined by a bounded scalar search to
-    ``OMEGA_RTOL``, each evaluation a direct solve.
+    ``OMEGA_RTOL`` on the modal sum (direct solves when the eigenvectors are
+    ill-conditioned), and the minimum is re-evaluated by a direct solve, which must agree
+    to 1e-8 of max |G_d|.
 
     Raises
     ------
@@ -450,6 +473,8 @@ def sampled_b_max(loop: SampledLoop) -> SampledBMax:
         The sampled loop is unstable (``field="sample_time_s"``): b_max needs a stable loop.
     NoStabilityLimitError
         Re G_d is never negative.
+    NotConvergedError
+        The modal and the direct evaluation disagree at the minimum.
     """
     if not loop.stable:
         raise UnstableModelError(
@@ -462,7 +487,7 @@ def sampled_b_max(loop: SampledLoop) -> SampledBMax:
     grid = omega_grid(s[np.isfinite(s)]) if s.size else np.zeros(0)
     grid = np.concatenate([grid[(grid > 0) & (grid < nyq)], np.linspace(nyq / 2000.0, nyq, 2000)])
     grid = np.unique(grid)
-    re = loop.response(grid).real
+    re = loop.fast_response(grid).real
     cand = [k for k in range(grid.size)
             if (k == 0 or re[k] <= re[k - 1]) and (k == grid.size - 1 or re[k] <= re[k + 1])]
     best_w, best_v = float(grid[int(np.argmin(re))]), float(np.min(re))
@@ -471,11 +496,18 @@ def sampled_b_max(loop: SampledLoop) -> SampledBMax:
         if hi <= lo:
             continue
         r = scipy.optimize.minimize_scalar(
-            lambda om: float(loop.response([om]).real[0]), bounds=(lo, hi), method="bounded",
+            lambda om: float(loop.fast_response([om]).real[0]), bounds=(lo, hi), method="bounded",
             options={"xatol": OMEGA_RTOL * hi})
         if r.fun < best_v:
             best_w, best_v = float(r.x), float(r.fun)
-    scale = float(np.max(np.abs(loop.response(grid[:: max(1, grid.size // 200)]))))
+    scale = float(np.max(np.abs(loop.fast_response(grid))))
+    # the minimum by a direct solve: the modal sum must agree with it
+    direct = float(loop.response([best_w]).real[0])
+    if abs(direct - best_v) > 1e-8 * max(scale, 1e-300):
+        raise NotConvergedError(
+            f"the modal and the direct evaluation of Re G_d disagree at {best_w:.6g} rad/s ({best_v:.6g} vs "
+            f"{direct:.6g}); the sampled loop is too ill-conditioned", field="sample_time_s")
+    best_v = direct
     if not best_v < -1e-14 * max(scale, 1e-300):
         raise NoStabilityLimitError(
             f"Re G_d of the sampled loop is never negative (minimum {best_v:.6g}); no chatter limit", field="output")
