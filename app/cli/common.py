@@ -79,14 +79,6 @@ def load_measurement_file(
 ) -> list[FrequencyData]:
     """A measurement file in any format ``read_measurement`` detects (long or wide CSV, UFF 58, .mat, the
     JSON body of POST /api/v1/measurements); ``args`` carries the :func:`add_measurement_options` flags."""
-    if path.lower().endswith(".json"):
-        data = read_json(path)
-        if not isinstance(data, Mapping):
-            raise CliError(f"{path}: a measurement JSON file holds an object with omega_rad_s and channels")
-        body = {k: v for k, v in data.items() if k not in ("name", "description", "rig_id", "meta", "id")}
-        if units is not None:
-            body["units"] = dict(units)
-        return from_dict(body)
     options: dict[str, Any] = {"units": dict(units) if units is not None else None}
     for key, flag in (("channel_map", "channel_map"), ("quantity", "quantity"), ("frequency_unit", "frequency_unit"),
                       ("frequency_variable", "frequency_variable"), ("format", "input_format")):
@@ -95,6 +87,14 @@ def load_measurement_file(
             options[key] = value
     if getattr(args, "drop_zero_frequency", False):
         options["drop_zero_frequency"] = True
+    if path.lower().endswith(".json") and len(options) == 1:  # with reading options: read_measurement below
+        data = read_json(path)
+        if not isinstance(data, Mapping):
+            raise CliError(f"{path}: a measurement JSON file holds an object with omega_rad_s and channels")
+        body = {k: v for k, v in data.items() if k not in ("name", "description", "rig_id", "meta", "id")}
+        if units is not None:
+            body["units"] = dict(units)
+        return from_dict(body)
     return read_measurement(read_bytes(path), path, options)
 
 

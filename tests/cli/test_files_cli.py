@@ -170,3 +170,14 @@ def test_robust_bmax_histogram(files: dict[str, Path], capsys: pytest.CaptureFix
     # the histogram, the nominal b_max and the P5, P50, P95 lines
     assert traces(out) == 2 + len({"5", "50", "95"} & set(r["b_max"]["percentiles"]))
     assert sum(r["histogram"]["counts"]) == 16
+
+
+def test_json_measurement_takes_the_reading_options(files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    from app.engine.core.fdata import parse_frf_csv
+
+    (fd,) = parse_frf_csv(files["meas"].read_text())
+    meas = files["dir"] / "meas.json"
+    meas.write_text(json.dumps(fd.to_dict()))
+    code, out, err = run(capsys, "export", str(meas), "--format", "csv", "--channel-map", '{"y_t": "tip"}')
+    assert code == 0, err
+    assert ",tip,w," in out and ",y_t," not in out
