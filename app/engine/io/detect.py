@@ -32,6 +32,9 @@ from app.engine.io.options import QUANTITIES, ReadOptions, apply_channel_map, to
 from app.engine.io.uff import read_uff58
 from app.engine.io.widecsv import is_wide_header, parse_wide_csv
 
+#: Keys of a stored measurement's GET answer that are not data.
+_SUMMARY_KEYS = ("name", "description", "rig_id", "meta", "id", "outputs", "inputs", "points", "omega_min_rad_s",
+                 "omega_max_rad_s", "n_levels", "excitation_levels", "created_at")
 _UFF_START = re.compile(rb"\A\s*-1[ \t]*\r?\n[ \t]*\d+b?[ \t\r\n]")
 
 
@@ -128,7 +131,10 @@ def read_measurement(
         if not isinstance(body, Mapping):
             raise InvalidParameterError("a measurement JSON file holds an object with omega_rad_s and channels",
                                         field="file")
-        body = {k: v for k, v in body.items() if k not in ("name", "description", "rig_id", "meta", "id")}
+        # the upload body, or a saved GET /api/v1/measurements/{id} answer (summary keys, "levels": null)
+        body = {k: v for k, v in body.items() if k not in _SUMMARY_KEYS}
+        if body.get("levels", 0) is None:
+            body.pop("levels")
         if opts.units is not None:
             body["units"] = dict(opts.units)
         return _convert(from_dict(body), opts)

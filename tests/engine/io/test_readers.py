@@ -228,3 +228,17 @@ def test_wide_csv_mobility_polar_and_refusals() -> None:
     for text, field in bad.items():
         e = _refused(text.encode())
         assert e.field == field or (field == "file" and e.field in ("file", "y/u.foo")), (text, e.field)
+
+
+def test_json_measurement_as_saved_from_the_api() -> None:
+    """A saved ``GET /api/v1/measurements/{id}`` answer reads as a file (summary keys, ``levels: null``)."""
+    import json
+
+    body = {"id": 4, "name": "m", "outputs": ["y"], "inputs": ["u"], "points": 2, "levels": None,
+            "omega_rad_s": [1.0, 2.0], "units": {"length": "mm"},
+            "channels": [{"output": "y", "input": "u", "real": [1.0, 0.5], "imag": [0.0, -0.5]}]}
+    data = json.dumps(body).encode()
+    assert detect_format(data) == "json"
+    (fd,) = read_measurement(data, None, {"quantity": "velocity", "channel_map": {"u": "w"}})
+    assert fd.channels == (("y", "w"),) and fd.units["length"] == "mm"
+    np.testing.assert_allclose(fd.response[0], np.array([1.0, 0.5 - 0.5j]) / (1j * np.array([1.0, 2.0])))
