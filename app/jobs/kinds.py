@@ -35,6 +35,7 @@ from app.engine.stability.semidiscretisation import (
     MillingPlant,
     depth_limits,
     milling_plant,
+    spectral_radius,
     speed_grid,
     zero_order_start,
 )
@@ -84,6 +85,7 @@ class MillingWork:
     depth_rtol: float
     asymptote: float | None
     steps: int | None = None
+    grid_depths: FloatArray | None = None
     chunk: int = 25
     stage: str = "speeds"
 
@@ -97,8 +99,10 @@ class MillingWork:
         with threadpool_limits(limits=1):
             lim = depth_limits(self.plant, self.setup, self.speeds[start:stop], self.depth_rtol,
                                self.start[start:stop], self.steps)
+            rho = None if self.grid_depths is None else spectral_radius(
+                self.plant, self.setup, self.speeds[start:stop], self.grid_depths, self.steps)
         return {"depth": lim.depth_limit, "boundary": list(lim.boundary), "steps": lim.steps_per_period,
-                "mu": lim.critical_multiplier}
+                "mu": lim.critical_multiplier, "rho": rho}
 
     def prepare(self) -> dict[str, Any]:
         return {}
@@ -106,7 +110,7 @@ class MillingWork:
     def finish(self, chunks: Sequence[dict[str, Any]], prepared: Mapping[str, Any]) -> dict[str, Any]:
         depth = np.concatenate([c["depth"] for c in chunks])
         mu = np.concatenate([c["mu"] for c in chunks])
-        return {
+        out: dict[str, Any] = {
             "spindle_speed_rpm": self.speeds.tolist(),
             "depth_limit": depth.tolist(),
             "depth_unit": self.plant.length_unit,
@@ -117,6 +121,10 @@ class MillingWork:
             "critical_multiplier": {"real": mu.real.tolist(), "imag": mu.imag.tolist()},
             "zero_order_asymptote": self.asymptote,
         }
+        if self.grid_depths is not None:
+            out["grid"] = {"depths": self.grid_depths.tolist(),
+                           "spectral_radius": np.vstack([c["rho"] for c in chunks]).tolist()}
+        return out
 
 
 @dataclass(frozen=True)
@@ -216,8 +224,13 @@ def milling_work(sys: StateSpace, params: Mapping[str, Any]) -> MillingWork:
     if start is None:
         start = np.ones(speeds.size)
     steps = params.get("steps")
+    grid = params.get("grid_depths")
+    if grid is not None:
+        grid = np.asarray(grid, dtype=float)
+        if grid.ndim != 1 or grid.size < 1 or np.any(~np.isfinite(grid)) or np.any(grid < 0):
+            raise InvalidParameterError("grid_depths must be a list of depths >= 0", field="params.grid_depths")
     return MillingWork(plant, setup, speeds, np.asarray(start, float), rtol, asym,
-                       None if steps is None else int(steps))
+                       None if steps is None else int(steps), grid)
 
 
 def sweep_work(desc: RigDescription, params: Mapping[str, Any]) -> SweepWork:

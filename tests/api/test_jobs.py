@@ -105,7 +105,8 @@ def test_milling_chart_and_sweep_jobs(client: TestClient) -> None:
     milling = {"teeth": 2, "K_t_N_per_mm2": 600.0, "K_r": 1 / 3, "radial_immersion": 0.05, "mode": "down",
                "x_channel": {"output": "x", "input": "F"}}
     r = client.post("/api/v1/jobs", json={"kind": "milling_chart", "params": {
-        "model_id": model_id, "milling": milling, "spindle_speed_rpm": [16000, 17500], "points": 4}})
+        "model_id": model_id, "milling": milling, "spindle_speed_rpm": [16000, 17500], "points": 4,
+        "grid_depths": [0.0, 1e-3, 6e-3]}})
     assert r.status_code == 202, r.text
     job = wait(client, r.json()["id"])
     assert job["status"] == "done", job
@@ -117,6 +118,9 @@ def test_milling_chart_and_sweep_jobs(client: TestClient) -> None:
     ref = depth_limits(milling_plant(sys, ("x", "F")), setup, [17000.0], 0.005, 3e-3)
     assert res["depth_limit"][2] == pytest.approx(ref.depth_limit[0], rel=0.01)
     assert res["boundary"][2] == "flip"
+    rho = np.array(res["grid"]["spectral_radius"])
+    assert rho.shape == (4, 3) and np.all(rho[:, 0] < 1)  # depth 0: free vibration
+    assert np.all((rho[:, 2] > 1) == (np.array(res["depth_limit"]) < 6e-3))
 
     rig_id = rig(client)
     r = client.post("/api/v1/jobs", json={"kind": "sweep", "params": {

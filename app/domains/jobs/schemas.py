@@ -111,6 +111,10 @@ class MillingChartParams(BaseModel):
                               "limit.")
     steps: int | None = Field(default=None, ge=4, le=512, description="Steps per tooth period at every speed "
                               "(default chosen from the modes: 24 per period of the fastest mode, at least 40).")
+    grid_depths: list[Annotated[float, Field(ge=0, le=1e6)]] | None = Field(
+        default=None, min_length=1, max_length=400,
+        description="Also return the spectral radius at these depths (model length unit) at every speed: "
+                    "result.grid {depths, spectral_radius[speed][depth]}.")
 
     @model_validator(mode="after")
     def _range(self) -> MillingChartParams:
