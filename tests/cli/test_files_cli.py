@@ -91,6 +91,12 @@ def test_root_locus_and_lobes_plots(files: dict[str, Path], capsys: pytest.Captu
     code, text, err = run(capsys, "lobes", str(files["model"]), "--json", "--plot", str(svg))
     r = json.loads(text)
     assert traces(svg) == len(r["lobes"]) + 2  # lobes, envelope, asymptote
+    mill = files["dir"] / "milling.svg"
+    code, text, err = run(capsys, "lobes", str(files["model"]), "--milling-teeth", "2", "--kt", "600", "--json",
+                          "--plot", str(mill))
+    assert code == 0, err
+    r = json.loads(text)
+    assert traces(mill) == len(r["lobes"]) + 2 + len(r["milling"]["lobes"]) + 2
 
 
 def test_rig_root_locus_plot(files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
