@@ -28,7 +28,7 @@ from app.cli.common import (
     table,
 )
 from app.engine.core import frequency
-from app.engine.core.statespace import pole_table
+from app.engine.core.statespace import pole_report
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -65,9 +65,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def poles_result(model_path: str) -> dict[str, Any]:
-    sys_ = load_model_file(model_path)
-    p = sys_.poles()
-    return {"n_states": sys_.n_states, "stable": bool(np.all(p.real < 0)), "poles": pole_table(p)}
+    return pole_report(load_model_file(model_path))
 
 
 def cmd_poles(args: argparse.Namespace) -> int:

@@ -39,22 +39,26 @@ def add_link(
     return link
 
 
-def parents(session: Session, child_kind: str, child_id: int) -> list[dict[str, object]]:
+def _linked(session: Session, kind: str, id_: int, *, of_child: bool) -> list[dict[str, object]]:
+    """The other ends of the links whose child (``of_child``) or parent is ``kind`` ``id_``, oldest first."""
+    this, other = ("child", "parent") if of_child else ("parent", "child")
     rows = session.scalars(
         select(ProvenanceLink)
-        .where(ProvenanceLink.child_kind == child_kind, ProvenanceLink.child_id == child_id)
+        .where(getattr(ProvenanceLink, f"{this}_kind") == kind, getattr(ProvenanceLink, f"{this}_id") == id_)
         .order_by(ProvenanceLink.id)
     ).all()
-    return [{"kind": r.parent_kind, "id": r.parent_id, "relation": r.relation} for r in rows]
+    return [{"kind": getattr(r, f"{other}_kind"), "id": getattr(r, f"{other}_id"), "relation": r.relation}
+            for r in rows]
+
+
+def parents(session: Session, child_kind: str, child_id: int) -> list[dict[str, object]]:
+    """The linked parents of an object: ``[{"kind", "id", "relation"}]``."""
+    return _linked(session, child_kind, child_id, of_child=True)
 
 
 def children(session: Session, parent_kind: str, parent_id: int) -> list[dict[str, object]]:
-    rows = session.scalars(
-        select(ProvenanceLink)
-        .where(ProvenanceLink.parent_kind == parent_kind, ProvenanceLink.parent_id == parent_id)
-        .order_by(ProvenanceLink.id)
-    ).all()
-    return [{"kind": r.child_kind, "id": r.child_id, "relation": r.relation} for r in rows]
+    """The objects linked as derived from this one: ``[{"kind", "id", "relation"}]``."""
+    return _linked(session, parent_kind, parent_id, of_child=False)
 
 
 def remove_links_of_child(session: Session, child_kind: str, child_id: int) -> None:

@@ -19,12 +19,13 @@ from app.domains.identification.schemas import (
 from app.domains.measurements.service import get_row as get_measurement_row
 from app.domains.measurements.service import to_frequency_data
 from app.domains.models.service import detail, get_row, store_model, to_state_space
+from app.engine.core.jsonable import plain
 from app.engine.identification.compare import compare as engine_compare
+from app.engine.identification.identify import DEFAULT_MAX_ORDER, pick_level
 from app.engine.identification.identify import identify as engine_identify
-from app.engine.identification.identify import pick_level
 
-#: Highest order ``"auto"`` tries when the request does not say.
-DEFAULT_AUTO_MAX_ORDER = 20
+#: Highest order ``"auto"`` tries when the request does not say (the engine's default, as the CLI's).
+DEFAULT_AUTO_MAX_ORDER = DEFAULT_MAX_ORDER
 
 
 def identify(session: Session, measurement_id: int, body: IdentifyRequest, settings: Settings) -> IdentifyRead:
@@ -49,7 +50,7 @@ def identify(session: Session, measurement_id: int, body: IdentifyRequest, setti
         velocity_outputs=body.velocity_outputs, relative_degree=body.relative_degree, max_order=max_order,
         criterion=body.criterion, n_averages=body.n_averages,
     )
-    fit = result.fit_dict()
+    fit = plain(result.fit_dict(), "fit")
     name = body.name or f"{row.name} identified order {result.order}"
     band = result.band_rad_s
     stored = store_model(
@@ -82,7 +83,7 @@ def compare(session: Session, measurement_id: int, body: CompareRequest) -> Comp
         fd, models, names=names, outputs=body.outputs, inputs=body.inputs, omega_min_rad_s=body.omega_min_rad_s,
         omega_max_rad_s=body.omega_max_rad_s, n_params=counts,
     )
-    out = res.to_dict()
+    out = plain(res.to_dict())
     for entry, r in zip(out["models"], model_rows, strict=True):
         entry["model_id"] = r.id
     return CompareRead(measurement_id=row.id, **out)

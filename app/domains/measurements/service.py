@@ -27,12 +27,10 @@ from app.domains.measurements.schemas import (
 from app.domains.rigs.repository import RIGS
 from app.engine.core import fdata
 from app.engine.core.fdata import FrequencyData
-from app.engine.core.statespace import validate_units
 
-
-def get_row(session: Session, measurement_id: int, field: str = "id") -> Measurement:
-    """The stored measurement (with its sets); NotFoundError (404) naming ``field`` if unknown."""
-    return MEASUREMENTS.get_or_404(session, measurement_id, field)
+#: ``get_row(session, measurement_id, field="id")``: the stored measurement (with its sets); 404
+#: naming ``field`` if unknown.
+get_row = MEASUREMENTS.get_or_404
 
 
 def to_frequency_data(row: Measurement) -> list[FrequencyData]:

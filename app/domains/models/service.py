@@ -33,12 +33,11 @@ from app.domains.models.schemas import (
     ProvenanceRead,
 )
 from app.engine.core import frequency
-from app.engine.core.statespace import StateSpace, pole_table
+from app.engine.core.jsonable import plain
+from app.engine.core.statespace import StateSpace, pole_report
 
-
-def get_row(session: Session, model_id: int, field: str = "id") -> Model:
-    """The stored model ``model_id``; NotFoundError (404) naming ``field`` if unknown."""
-    return MODELS.get_or_404(session, model_id, field)
+#: ``get_row(session, model_id, field="id")``: the stored model; NotFoundError (404) naming ``field``.
+get_row = MODELS.get_or_404
 
 
 def to_state_space(row: Model) -> StateSpace:
@@ -163,11 +162,8 @@ def delete(session: Session, model_id: int) -> None:
 
 
 def poles(session: Session, model_id: int) -> PolesRead:
-    sys = load_state_space(session, model_id)
-    p = sys.poles()
-    return PolesRead.model_validate(
-        {"model_id": model_id, "n_states": sys.n_states, "stable": bool(np.all(p.real < 0)), "poles": pole_table(p)}
-    )
+    report = pole_report(load_state_space(session, model_id))
+    return PolesRead.model_validate({"model_id": model_id, **plain(report)})
 
 
 def resolve_grid(req: FrequencyResponseRequest, settings: Settings) -> np.ndarray:
@@ -206,7 +202,7 @@ def frequency_response(
     sys = load_state_space(session, model_id)
     omega = resolve_grid(req, settings)
     result = frequency.response(sys, omega, req.outputs, req.inputs)
-    return FrequencyResponseRead.model_validate({"model_id": model_id, **result.to_dict()})
+    return FrequencyResponseRead.model_validate({"model_id": model_id, **plain(result.to_dict())})
 
 
 def provenance(session: Session, model_id: int) -> ProvenanceRead:

@@ -6,6 +6,7 @@ from sqlalchemy.orm import Session
 
 from app.domains.models.service import detail, get_row, store_model, to_state_space
 from app.domains.reduction.schemas import ReduceRead, ReduceRequest
+from app.engine.core.jsonable import plain
 from app.engine.structure.modal import reduce as engine_reduce
 
 
@@ -14,7 +15,7 @@ def reduce(session: Session, model_id: int, body: ReduceRequest) -> ReduceRead:
     row = get_row(session, model_id)
     full = to_state_space(row)
     res = engine_reduce(full, body.radius_rad_s, body.method, body.states_as_outputs, body.band_rad_s)
-    out = res.to_dict()
+    out = plain(res.to_dict())
     meta = {k: out[k] for k in ("method", "radius_rad_s", "full_n_states", "kept_eigenvalues",
                                 "modal_condition_number", "states_as_outputs")}
     meta["error_report"] = out["error_report"]

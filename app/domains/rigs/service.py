@@ -33,13 +33,12 @@ from app.domains.rigs.schemas import (
     RigSummary,
     RigVersion,
 )
+from app.engine.core.jsonable import plain
 from app.engine.structure.calibrate import calibrate as engine_calibrate
 from app.engine.structure.rig import RigDescription, RigModel, build_rig, list_presets, load_preset
 
-
-def get_row(session: Session, rig_id: int, field: str = "id") -> Rig:
-    """The stored rig version ``rig_id``; NotFoundError (404) naming ``field`` if unknown."""
-    return RIGS.get_or_404(session, rig_id, field)
+#: ``get_row(session, rig_id, field="id")``: the stored rig version; NotFoundError (404) naming ``field``.
+get_row = RIGS.get_or_404
 
 
 def check_size(desc: RigDescription, settings: Settings) -> None:
@@ -126,7 +125,7 @@ def build(session: Session, rig_id: int, settings: Settings) -> BuildRead:
         model_id = stored.id
     else:
         model_id = existing.id
-    s = model.summary()
+    s = plain(model.summary())
     return BuildRead(model_id=model_id, rig_id=row.id, reused=reused, **{k: s[k] for k in (
         "n_states", "n_structural_states", "n_controller_states", "natural_frequencies_rad_s", "damping_ratios",
         "modes", "real_poles_per_s", "pitching_mode_index", "tool_mode_index", "kd_base_Ns_per_m")})
@@ -137,8 +136,8 @@ def modes(session: Session, rig_id: int, count: int, settings: Settings) -> Mode
     row, model = _built(session, rig_id, settings)
     count = min(count, len(model.modes))
     shapes = model.mode_shapes(count) if count else []
-    items = [{**m.to_dict(), **{k: v for k, v in s.to_dict().items() if k not in ("index", "omega_n_rad_s")}}
-             for m, s in zip(model.modes[:count], shapes, strict=True)]
+    items = plain([{**m.to_dict(), **{k: v for k, v in s.to_dict().items() if k not in ("index", "omega_n_rad_s")}}
+                   for m, s in zip(model.modes[:count], shapes, strict=True)], "modes")
     return ModesRead.model_validate({"rig_id": row.id, "count": count,
                                      "mode_criterion": model.description.mode_criterion.to_dict(), "modes": items})
 
@@ -149,7 +148,7 @@ def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: S
     desc = checked_description(session, rig_id, settings)
     result = engine_calibrate(desc, body.targets, body.parameters, regularisation=body.regularisation,
                               max_evaluations=body.max_evaluations)
-    out = result.to_dict()
+    out = plain(result.to_dict())
     new = Rig(lineage=row.lineage, version=repo.next_version(session, row.lineage), name=row.name,
               document=result.rig.to_dict(), description=row.description,
               meta={"calibrated_from": row.id, "calibration": {k: out[k] for k in ("parameters", "residuals")}})

@@ -20,6 +20,7 @@ from app.domains.synthesis.schemas import (
     SynthesisRead,
     SynthesizeOptions,
 )
+from app.engine.core.jsonable import plain
 from app.engine.synthesis import GeneralizedPlant, from_model, plant_from_dict, synthesize
 from app.engine.synthesis.compare import report
 
@@ -29,7 +30,7 @@ def _design(plant: GeneralizedPlant, body: SynthesizeOptions) -> tuple[dict[str,
         plant, body.method, constraints=body.constraints.model_dump(exclude_none=True),
         solver=body.solver, backoff=body.backoff,
     )
-    return report(plant, res), res
+    return plain(report(plant, res)), res
 
 
 def _store(session: Session, out: dict[str, Any], res: Any, model_id: int | None, body: SynthesizeOptions,

@@ -39,6 +39,12 @@ def nullable(value: Any) -> float | None:
     return f if math.isfinite(f) else None
 
 
+def nullable_floats(values: Mapping[str, Any]) -> dict[str, Any]:
+    """``values`` with :func:`nullable` applied to its float entries (a table of figures
+    documented as "null when not finite"); other entries are left to :func:`plain`."""
+    return {k: nullable(v) if isinstance(v, (float, np.floating)) else v for k, v in values.items()}
+
+
 def plain(value: Any, path: str = "") -> Any:
     """JSON-ready plain types: mappings, lists, str, bool, int, finite float, None.
 

@@ -316,3 +316,10 @@ def pole_table(poles: npt.ArrayLike) -> list[dict[str, float]]:
         {"real": float(q.real), "imag": float(q.imag), "omega_n_rad_s": float(w), "zeta": float(z)}
         for q, w, z in zip(p, wn, zeta, strict=True)
     ]
+
+
+def pole_report(sys: StateSpace) -> dict[str, Any]:
+    """``{"n_states", "stable", "poles"}`` of a model (the API's poles answer and ``hilstab poles``):
+    stable when every pole has a negative real part; the poles as :func:`pole_table`."""
+    p = sys.poles()
+    return {"n_states": sys.n_states, "stable": bool(np.all(p.real < 0)), "poles": pole_table(p)}

@@ -190,45 +190,7 @@ def augment(
     for e in real:
         if e.kind == "parameter_error":
             base = e.data["rebuild"](float(e.theta[0]))
-    A = np.array(base.A, dtype=np.float64)
-    B = np.array(base.B, dtype=np.float64)
-    C = np.array(base.C, dtype=np.float64)
-    D = np.array(base.D, dtype=np.float64)
-    shifts = [e for e in real if e.kind == "mode_shift"]
-    if shifts:
-        lam, V = np.linalg.eig(A)
-        W = np.linalg.inv(V)
-        dA = np.zeros_like(A, dtype=np.complex128)
-        for e in shifts:
-            k = int(np.argmin(np.abs(lam - e.data["lam"])))
-            delta = pole(float(e.theta[0]), float(e.theta[1])) - lam[k]
-            dA += delta * np.outer(V[:, k], W[k, :])
-        A = A + 2.0 * dA.real
-    states = list(base.states) if base.states is not None else [f"x{k + 1}" for k in range(base.n_states)]
-    p, m = C.shape[0], B.shape[1]
-    n_modes = 0
-    for e in real:
-        if e.kind != "unmodeled_mode":
-            continue
-        from app.engine.diagnose.modes import _unpack  # the mode's own parametrisation
-
-        w, z, c, b = _unpack(e, np.asarray(e.theta, dtype=np.float64))
-        lam_m = pole(w, z)
-        cm = np.zeros(p, dtype=np.complex128)
-        bm = np.zeros(m, dtype=np.complex128)
-        for oi, o in enumerate(e.data["outputs"]):
-            cm[base.output_index(o)] = c[oi] / sh.factor
-        for ii, i in enumerate(e.data["inputs"]):
-            bm[base.input_index(i)] = b[ii]
-        Am = np.array([[lam_m.real, -lam_m.imag], [lam_m.imag, lam_m.real]])
-        Bm = np.vstack([bm.real, bm.imag])
-        Cm = np.column_stack([2.0 * cm.real, -2.0 * cm.imag])
-        n = A.shape[0]
-        A = np.block([[A, np.zeros((n, 2))], [np.zeros((2, n)), Am]])
-        B = np.vstack([B, Bm])
-        C = np.hstack([C, Cm])
-        n_modes += 1
-        states += [f"mode{n_modes}_re", f"mode{n_modes}_im"]
+    (A, B, C, D), states = _with_modes(base, real, sh)
     # input and output chains
     in_gain = {i: 1.0 for i in base.inputs}
     in_wb: dict[str, float | None] = {i: None for i in base.inputs}
@@ -280,6 +242,51 @@ def augment(
                          int(pade_order), perr, left_out)
     _verify(aug, real, sh)
     return aug
+
+
+def _with_modes(base: StateSpace, real: Sequence[Effect], sh: Shared) -> tuple[Mats, list[str]]:
+    """The model's matrices with the shifted modes moved (a rank-two change of A per pair) and each
+    unmodelled mode appended as a real 2-state block; the state names."""
+    A = np.array(base.A, dtype=np.float64)
+    B = np.array(base.B, dtype=np.float64)
+    C = np.array(base.C, dtype=np.float64)
+    D = np.array(base.D, dtype=np.float64)
+    shifts = [e for e in real if e.kind == "mode_shift"]
+    if shifts:
+        lam, V = np.linalg.eig(A)
+        W = np.linalg.inv(V)
+        dA = np.zeros_like(A, dtype=np.complex128)
+        for e in shifts:
+            k = int(np.argmin(np.abs(lam - e.data["lam"])))
+            delta = pole(float(e.theta[0]), float(e.theta[1])) - lam[k]
+            dA += delta * np.outer(V[:, k], W[k, :])
+        A = A + 2.0 * dA.real
+    states = list(base.states) if base.states is not None else [f"x{k + 1}" for k in range(base.n_states)]
+    p, m = C.shape[0], B.shape[1]
+    n_modes = 0
+    for e in real:
+        if e.kind != "unmodeled_mode":
+            continue
+        from app.engine.diagnose.modes import _unpack  # the mode's own parametrisation
+
+        w, z, c, b = _unpack(e, np.asarray(e.theta, dtype=np.float64))
+        lam_m = pole(w, z)
+        cm = np.zeros(p, dtype=np.complex128)
+        bm = np.zeros(m, dtype=np.complex128)
+        for oi, o in enumerate(e.data["outputs"]):
+            cm[base.output_index(o)] = c[oi] / sh.factor
+        for ii, i in enumerate(e.data["inputs"]):
+            bm[base.input_index(i)] = b[ii]
+        Am = np.array([[lam_m.real, -lam_m.imag], [lam_m.imag, lam_m.real]])
+        Bm = np.vstack([bm.real, bm.imag])
+        Cm = np.column_stack([2.0 * cm.real, -2.0 * cm.imag])
+        n = A.shape[0]
+        A = np.block([[A, np.zeros((n, 2))], [np.zeros((2, n)), Am]])
+        B = np.vstack([B, Bm])
+        C = np.hstack([C, Cm])
+        n_modes += 1
+        states += [f"mode{n_modes}_re", f"mode{n_modes}_im"]
+    return (A, B, C, D), states
 
 
 def _unique(names: list[str]) -> list[str]:

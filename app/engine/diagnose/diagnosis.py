@@ -29,6 +29,7 @@ import numpy as np
 
 from app.engine.core.errors import EngineError, InvalidParameterError
 from app.engine.core.fdata import FrequencyData
+from app.engine.core.jsonable import nullable_floats, plain
 from app.engine.core.statespace import StateSpace, natural_frequency_damping, sort_poles
 from app.engine.core.threads import blas_threads
 from app.engine.diagnose.augment import DEFAULT_PADE_ORDER, AugmentedModel, augment
@@ -98,23 +99,13 @@ class DiagnosisReport:
         if inline_model:
             out.pop("augmented_model_id")
             out["augmented_model"] = None if self.augmented is None else self.augmented.model.to_dict()
-        return _json_ready(out)
+        return plain(out)  # the one JSON policy: a number that is not finite is refused
 
 
-def _json_ready(value: Any) -> Any:
-    """Plain JSON types; a non-finite number (an unidentifiable parameter's std, say) becomes None."""
-    if isinstance(value, dict):
-        return {str(k): _json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        f = float(value)
-        return f if np.isfinite(f) else None
-    return value
+def _nullable_confidence(conf: dict[str, Any]) -> dict[str, Any]:
+    """A parameter's std and 95 % interval are null when the data do not determine it
+    (a singular covariance); documented in docs/service.md."""
+    return {k: nullable_floats(v) if isinstance(v, dict) else v for k, v in conf.items()}
 
 
 def _check_request(effects: Sequence[str] | None, max_effects: int | None) -> tuple[list[str], int]:
@@ -263,8 +254,8 @@ def _diagnose(
             evidence += "; the data explain it equally well as " + ", ".join(st.equivalents)
         result_effects.append({
             "kind": e.kind,
-            "parameters": _plain(params),
-            "confidence": public_confidence(e, cov.get(j), scale),
+            "parameters": params,
+            "confidence": _nullable_confidence(public_confidence(e, cov.get(j), scale)),
             "evidence": evidence,
             "error_after": _summary(error_figures(sh, response_of(accepted[: j + 1], sh))),
             "chi_square_improvement": float(st.chi_before - st.chi_after),
@@ -275,21 +266,7 @@ def _diagnose(
             "realised": e.kind != "nonlinearity",
         })
     err1 = error_figures(sh, G_final)
-    if test0.explained:
-        verdict = "no effect: the residual is noise"
-    elif white0:
-        verdict = (f"no effect: the residual is white, so there is nothing systematic to explain, but "
-                   f"{np.sqrt(test0.statistic):.3g} times the stated noise; the noise level (std or coherence) "
-                   "is understated, or the data are not from this system")
-    elif not accepted:
-        verdict = "unexplained: the residual is more than noise but no candidate effect explains it"
-    elif test1.explained:
-        verdict = "explained: after the effects the residual is noise"
-    elif white_but_large(test1, sh):
-        verdict = ("explained up to white noise: after the effects the residual has no structure left, "
-                   "but it is larger than the stated noise level")
-    else:
-        verdict = "partly explained: the effects found improve the model but the residual is still more than noise"
+    verdict = _verdict(test0, test1, white0, bool(accepted), sh)
     notes = [str(sh.extra["parameter_error_note"])] if "parameter_error_note" in sh.extra else []
     if rig is None and "parameter_error" in allowed and effects_requested_physical(allowed):
         notes.append("parameter_error needs the rig the model was built from; it was not tried")
@@ -312,6 +289,24 @@ def _diagnose(
     )
 
 
+def _verdict(test0: Any, test1: Any, white0: bool, found: bool, sh: Shared) -> str:
+    """The one-line verdict from the residual tests before (``test0``) and after (``test1``) the effects."""
+    if test0.explained:
+        return "no effect: the residual is noise"
+    if white0:
+        return (f"no effect: the residual is white, so there is nothing systematic to explain, but "
+                f"{np.sqrt(test0.statistic):.3g} times the stated noise; the noise level (std or coherence) "
+                "is understated, or the data are not from this system")
+    if not found:
+        return "unexplained: the residual is more than noise but no candidate effect explains it"
+    if test1.explained:
+        return "explained: after the effects the residual is noise"
+    if white_but_large(test1, sh):
+        return ("explained up to white noise: after the effects the residual has no structure left, "
+                "but it is larger than the stated noise level")
+    return "partly explained: the effects found improve the model but the residual is still more than noise"
+
+
 def effects_requested_physical(allowed: Sequence[str]) -> bool:
     """True when the caller asked for parameter_error explicitly (not just 'all kinds')."""
     return list(allowed) != list(ALL_KINDS)
@@ -319,10 +314,6 @@ def effects_requested_physical(allowed: Sequence[str]) -> bool:
 
 def _summary(fig: dict[str, Any]) -> dict[str, Any]:
     return {k: fig[k] for k in ("nrmse", "fit_percent", "db_rms", "phase_rms_deg")}
-
-
-def _plain(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: (v.item() if isinstance(v, (np.floating, np.integer)) else v) for k, v in d.items()}
 
 
 def poles_in_band(sys: StateSpace, omega_max: float) -> list[dict[str, float]]:

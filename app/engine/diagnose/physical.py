@@ -96,8 +96,7 @@ def proposer(
     parameters
         JSON paths of the parameters to try (default :func:`default_parameters`).
     """
-    from app.engine.structure.calibrate import calibrate
-    from app.engine.structure.rig import build_rig, get_parameter, with_parameters
+    from app.engine.structure.rig import build_rig, get_parameter
 
     channels = list(sh.channels)
     built = build_rig(rig)
@@ -108,40 +107,75 @@ def proposer(
         return None
     paths = list(parameters) if parameters is not None else default_parameters(rig)
     initial = {p: float(get_parameter(rig, p)) for p in paths}
+    return _ParameterProposer(rig, model, fds, channels, paths, initial, sh.factor)
 
-    def rebuild(path: str) -> Callable[[float], StateSpace]:
+
+class _ParameterProposer:
+    """Proposes ``parameter_error`` candidates: every parameter screened with one rebuild, the two
+    best calibrated to the measured mode frequencies and refined on the chi-square."""
+
+    def __init__(self, rig: Any, model: StateSpace, fds: Sequence[FrequencyData], channels: list[tuple[str, str]],
+                 paths: list[str], initial: dict[str, float], factor: Any) -> None:
+        self.rig, self.model, self.fds, self.channels = rig, model, fds, channels
+        self.paths, self.initial, self.factor = paths, initial, factor
+
+    def rebuild(self, path: str) -> Callable[[float], StateSpace]:
+        from app.engine.structure.rig import build_rig, with_parameters
+
         def f(value: float) -> StateSpace:
-            return build_rig(with_parameters(rig, {path: float(value)})).model
+            return build_rig(with_parameters(self.rig, {path: float(value)})).model
         return f
 
-    def response(path: str, value: float) -> np.ndarray:
-        return sh.factor * model_response_flat(rebuild(path)(value), fds, channels)
+    def response(self, path: str, value: float) -> np.ndarray:
+        return self.factor * model_response_flat(self.rebuild(path)(value), self.fds, self.channels)
 
-    def propose(sh_: Shared, parts: Parts, accepted: Sequence[Effect]) -> list[Effect]:
+    def __call__(self, sh_: Shared, parts: Parts, accepted: Sequence[Effect]) -> list[Effect]:
         if any(e.kind == "parameter_error" for e in accepted):
             return []
-        md = modal_data(model, sh_)
+        md = modal_data(self.model, sh_)
         targets = []
         if md is not None:
             for mi, k in candidate_modes(sh_, md, limit=4):
                 # the measured frequency of each visible mode: a (cheap) fitted mode shift
                 fit = fit_effects([propose_mode_shift(sh_, parts, md, mi, k)], list(accepted), sh_)
                 targets.append({"mode": mi + 1, "value": float(fit.effects[0].theta[0])})
-        # screen every parameter with one rebuild: the log-sensitivity of each visible
-        # mode's frequency, the linear step that best moves them to the measured ones, and
-        # the chi-square one rebuild there gives; only the two best go on to calibration
         lam0 = {int(tg["mode"]): complex(md["lam"][md["modes"][int(tg["mode"]) - 1]]) for tg in targets} if md else {}
 
         def chi_at(path: str, value: float) -> float:
-            add = response(path, value) - sh_.G0
+            add = self.response(path, value) - sh_.G0
             return chi_square(sh_.Gm - parts.out_mult * (sh_.G0 + parts.add + add) * parts.in_mult, sh_.sigma)
 
+        out = []
+        for rank, (_chi, path, guess) in enumerate(self._screen(targets, lam0, chi_at)):
+            v0 = self.initial[path]
+            if rank >= 2:
+                # reported with the screen's value and score, not refined
+                add = self.response(path, guess) - sh_.G0
+                out.append(Effect("parameter_error", {"parameter": path}, (float(guess),), {
+                    "add": add, "initial_value": v0, "std": None, "rebuild": self.rebuild(path),
+                    "screened_only": True,
+                }))
+                continue
+            refined = self._refine(path, self._calibrated_start(path, guess, targets), chi_at)
+            if refined is None:
+                continue
+            v, sd = refined
+            add = self.response(path, v) - sh_.G0
+            out.append(Effect("parameter_error", {"parameter": path}, (v,), {
+                "add": add, "initial_value": v0, "std": sd, "rebuild": self.rebuild(path),
+            }))
+        return out
+
+    def _screen(self, targets: list[dict[str, Any]], lam0: dict[int, complex],
+                chi_at: Callable[[str, float], float]) -> list[tuple[float, str, float]]:
+        """Every parameter with one rebuild: the log-sensitivity of each visible mode's frequency, the
+        linear step that best moves them to the measured ones, and the chi-square there; best first."""
         screened = []
-        for path in paths:
-            v0 = initial[path]
+        for path in self.paths:
+            v0 = self.initial[path]
             step = 0.01
             try:
-                poles = np.linalg.eigvals(rebuild(path)(v0 * np.exp(step)).A)
+                poles = np.linalg.eigvals(self.rebuild(path)(v0 * np.exp(step)).A)
             except EngineError:
                 continue
             S, tg = [], []
@@ -158,50 +192,45 @@ def proposer(
             except EngineError:
                 continue
         screened.sort()
-        out = []
-        for rank, (_chi, path, guess) in enumerate(screened):
-            v0 = initial[path]
-            if rank >= 2:
-                # reported with the screen's value and score, not refined
-                add = response(path, guess) - sh_.G0
-                out.append(Effect("parameter_error", {"parameter": path}, (float(guess),), {
-                    "add": add, "initial_value": v0, "std": None, "rebuild": rebuild(path), "screened_only": True,
-                }))
-                continue
-            start = guess
-            if targets:
-                try:
-                    cal = calibrate(rig, {"natural_frequencies_rad_s": targets},
-                                    [{"path": path, "lower": v0 / FACTOR_LIMIT, "upper": v0 * FACTOR_LIMIT}],
-                                    max_evaluations=20)
-                    start = float(cal.parameters[0].value)
-                except EngineError:
-                    start = guess
+        return screened
 
-            def chi(logv: float, path: str = path) -> float:
-                return chi_at(path, float(np.exp(logv)))
+    def _calibrated_start(self, path: str, guess: float, targets: list[dict[str, Any]]) -> float:
+        """The parameter calibrated to the measured mode frequencies (the screen's guess if that fails)."""
+        from app.engine.structure.calibrate import calibrate
 
-            lo, hi = np.log(v0 / FACTOR_LIMIT), np.log(v0 * FACTOR_LIMIT)
-            logv = float(np.clip(np.log(start), lo, hi))
-            try:
-                # a +/-1 % window around the calibrated start, moved while the optimum sits on its edge
-                for _ in range(6):
-                    a, b = max(lo, logv - 0.01), min(hi, logv + 0.01)
-                    res = minimize_scalar(chi, bounds=(a, b), method="bounded", options={"xatol": 2e-5, "maxiter": 10})
-                    logv = float(res.x)
-                    if min(logv - a, b - logv) > 5e-4 or logv <= lo + 1e-9 or logv >= hi - 1e-9:
-                        break
-                h = 1e-3
-                c0, cp, cm = chi(logv), chi(logv + h), chi(logv - h)
-            except EngineError:
-                continue
-            curv = (cp - 2 * c0 + cm) / (h * h)
-            v = float(np.exp(logv))
-            sd = v * float(np.sqrt(2.0 / curv)) if curv > 0 else float("nan")
-            add = response(path, v) - sh_.G0
-            out.append(Effect("parameter_error", {"parameter": path}, (v,), {
-                "add": add, "initial_value": v0, "std": sd, "rebuild": rebuild(path),
-            }))
-        return out
+        if not targets:
+            return guess
+        v0 = self.initial[path]
+        try:
+            cal = calibrate(self.rig, {"natural_frequencies_rad_s": targets},
+                            [{"path": path, "lower": v0 / FACTOR_LIMIT, "upper": v0 * FACTOR_LIMIT}],
+                            max_evaluations=20)
+            return float(cal.parameters[0].value)
+        except EngineError:
+            return guess
 
-    return propose
+    def _refine(self, path: str, start: float, chi_at: Callable[[str, float], float]) -> tuple[float, float] | None:
+        """The chi-square minimum near ``start`` and its std from the curvature (NaN when not convex);
+        None when a trial rig is invalid."""
+        v0 = self.initial[path]
+
+        def chi(logv: float) -> float:
+            return chi_at(path, float(np.exp(logv)))
+
+        lo, hi = np.log(v0 / FACTOR_LIMIT), np.log(v0 * FACTOR_LIMIT)
+        logv = float(np.clip(np.log(start), lo, hi))
+        try:
+            # a +/-1 % window around the calibrated start, moved while the optimum sits on its edge
+            for _ in range(6):
+                a, b = max(lo, logv - 0.01), min(hi, logv + 0.01)
+                res = minimize_scalar(chi, bounds=(a, b), method="bounded", options={"xatol": 2e-5, "maxiter": 10})
+                logv = float(res.x)
+                if min(logv - a, b - logv) > 5e-4 or logv <= lo + 1e-9 or logv >= hi - 1e-9:
+                    break
+            h = 1e-3
+            c0, cp, cm = chi(logv), chi(logv + h), chi(logv - h)
+        except EngineError:
+            return None
+        curv = (cp - 2 * c0 + cm) / (h * h)
+        v = float(np.exp(logv))
+        return v, v * float(np.sqrt(2.0 / curv)) if curv > 0 else float("nan")

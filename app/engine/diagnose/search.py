@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from app.engine.core.jsonable import nullable, nullable_floats
 from app.engine.diagnose.base import KINDS, Effect, Fit, Parts, fit_effects, parts_of, response_of
 from app.engine.diagnose.delay import propose_delays
 from app.engine.diagnose.dynamics import propose_gain, propose_lag
@@ -158,49 +159,10 @@ def search(
         if not cands:
             stop = "no candidate effect left"
             break
-        fits: list[tuple[Effect, Fit]] = []
         refinable = [e for e in accepted if KINDS[e.kind].refinable]
-        fixed = [e for e in accepted if not KINDS[e.kind].refinable]
-        for c in cands:
-            if not KINDS[c.kind].refinable:
-                # fitted by its own search when proposed (a rig rebuild per evaluation)
-                chi_c = chi_square(sh.Gm - response_of([*accepted, c], sh), sh.sigma)
-                fits.append((c, Fit((c,), chi_c, None, True, "fitted when proposed")))
-                continue
-            f = fit_effects([c], accepted, sh)
-            if refinable:
-                # let the accepted effects move with the candidate: an effect accepted
-                # earlier may have absorbed part of this one (a mode's residue phase
-                # soaking up a delay, say)
-                jf0 = fit_effects([f.effects[0], *refinable], fixed, sh)
-                if jf0.chi_square < f.chi_square:
-                    f = Fit((jf0.effects[0],), jf0.chi_square, None if jf0.covariance is None else
-                            jf0.covariance[: len(c.theta), : len(c.theta)], jf0.success, jf0.message,
-                            tuple(jf0.effects[1:]))
-            fits.append((c, f))
+        fits = _fit_candidates(cands, accepted, sh)
         M = len(fits)
-        rows: list[dict[str, Any]] = []
-        for _c, f in fits:
-            e = f.effects[0]
-            k = _n_params(e)
-            delta = chi_cur - f.chi_square
-            p = float(stats.chi2.sf(max(delta, 0.0), k))
-            score = delta - k * penalty
-            reason = KINDS[e.kind].plausibility(e, sh)
-            rows.append({"effect": e, "fit": f, "delta": delta, "k": k, "p": p, "score": score, "implausible": reason})
-        # a level-dependent mode must beat the same mode's linear shift on its extra parameters
-        shift_chi = {r["effect"].target["mode_index"]: r["fit"].chi_square for r in rows if r["effect"].kind == "mode_shift"}
-        for r in rows:
-            e = r["effect"]
-            if e.kind == "nonlinearity" and r["implausible"] is None:
-                mi = e.target["mode_index"]
-                if mi in shift_chi:
-                    d = shift_chi[mi] - r["fit"].chi_square
-                    dof = r["k"] - 2
-                    p_nl = float(stats.chi2.sf(max(d, 0.0), dof))
-                    r["p_level"] = p_nl
-                    if p_nl >= ALPHA_LR / max(1, len(shift_chi)):
-                        r["implausible"] = f"the level dependence is not significant (p = {p_nl:.3g} against one linear shift)"
+        rows = _score(fits, chi_cur, penalty, sh)
         eligible = [r for r in rows if r["implausible"] is None and r["p"] < ALPHA_LR / M and r["score"] > 0]
         order = {k: n for n, k in enumerate(ALL_KINDS)}
         eligible.sort(key=lambda r: (-r["score"], order.get(r["effect"].kind, 99)))
@@ -225,24 +187,7 @@ def search(
                 why = "the mode moves with the excitation level (reported as a nonlinearity)"
             rejected.append(_rejected_row(r, rnd, M, why or (None if r["implausible"] else
                                                             f"smaller score than {best['effect'].label}")))
-        if best["fit"].others:
-            moved_to = {id(old): new for old, new in zip(refinable, best["fit"].others, strict=True)}
-            accepted = [moved_to.get(id(e), e) for e in accepted]
-        accepted.append(best["effect"])
-        # joint refinement of everything accepted so far
-        refinable = [e for e in accepted if KINDS[e.kind].refinable]
-        fixed = [e for e in accepted if not KINDS[e.kind].refinable]
-        jf = fit_effects(refinable, fixed, sh, max_nfev=300)
-        trial = list(jf.effects) + fixed
-        if jf.chi_square <= best["fit"].chi_square + 1e-9 and all(
-                KINDS[e.kind].plausibility(e, sh) is None for e in trial):
-            new_by_label = {id(old): new for old, new in zip(refinable, jf.effects, strict=True)}
-            accepted = [new_by_label.get(id(e), e) for e in accepted]
-            chi_new = jf.chi_square
-            _store_cov(cov, accepted, refinable, jf)
-        else:
-            chi_new = best["fit"].chi_square
-            cov[len(accepted) - 1] = best["fit"].covariance
+        accepted, chi_new = _accept(best, accepted, refinable, sh, cov)
         steps.append(Step(accepted[-1], chi_cur, chi_new, best["k"], best["p"], best["score"], equivalents))
         chi_cur = chi_new
     else:
@@ -252,6 +197,80 @@ def search(
     for j, st in enumerate(steps):
         st.effect = accepted[j]
     return SearchResult(accepted, steps, rejected, cov, stop)
+
+
+def _fit_candidates(cands: Sequence[Effect], accepted: list[Effect], sh: Shared) -> list[tuple[Effect, Fit]]:
+    """Each candidate fitted on top of the accepted effects (these allowed to move with it)."""
+    fits: list[tuple[Effect, Fit]] = []
+    refinable = [e for e in accepted if KINDS[e.kind].refinable]
+    fixed = [e for e in accepted if not KINDS[e.kind].refinable]
+    for c in cands:
+        if not KINDS[c.kind].refinable:
+            # fitted by its own search when proposed (a rig rebuild per evaluation)
+            chi_c = chi_square(sh.Gm - response_of([*accepted, c], sh), sh.sigma)
+            fits.append((c, Fit((c,), chi_c, None, True, "fitted when proposed")))
+            continue
+        f = fit_effects([c], accepted, sh)
+        if refinable:
+            # let the accepted effects move with the candidate: an effect accepted
+            # earlier may have absorbed part of this one (a mode's residue phase
+            # soaking up a delay, say)
+            jf0 = fit_effects([f.effects[0], *refinable], fixed, sh)
+            if jf0.chi_square < f.chi_square:
+                f = Fit((jf0.effects[0],), jf0.chi_square, None if jf0.covariance is None else
+                        jf0.covariance[: len(c.theta), : len(c.theta)], jf0.success, jf0.message,
+                        tuple(jf0.effects[1:]))
+        fits.append((c, f))
+    return fits
+
+
+def _score(fits: Sequence[tuple[Effect, Fit]], chi_cur: float, penalty: float, sh: Shared) -> list[dict[str, Any]]:
+    """Each fit's chi-square improvement, likelihood-ratio p-value, BIC score and plausibility."""
+    rows: list[dict[str, Any]] = []
+    for _c, f in fits:
+        e = f.effects[0]
+        k = _n_params(e)
+        delta = chi_cur - f.chi_square
+        p = float(stats.chi2.sf(max(delta, 0.0), k))
+        score = delta - k * penalty
+        reason = KINDS[e.kind].plausibility(e, sh)
+        rows.append({"effect": e, "fit": f, "delta": delta, "k": k, "p": p, "score": score, "implausible": reason})
+    # a level-dependent mode must beat the same mode's linear shift on its extra parameters
+    shift_chi = {r["effect"].target["mode_index"]: r["fit"].chi_square for r in rows if r["effect"].kind == "mode_shift"}
+    for r in rows:
+        e = r["effect"]
+        if e.kind == "nonlinearity" and r["implausible"] is None:
+            mi = e.target["mode_index"]
+            if mi in shift_chi:
+                d = shift_chi[mi] - r["fit"].chi_square
+                dof = r["k"] - 2
+                p_nl = float(stats.chi2.sf(max(d, 0.0), dof))
+                r["p_level"] = p_nl
+                if p_nl >= ALPHA_LR / max(1, len(shift_chi)):
+                    r["implausible"] = f"the level dependence is not significant (p = {p_nl:.3g} against one linear shift)"
+    return rows
+
+
+def _accept(best: dict[str, Any], accepted: list[Effect], refinable: list[Effect], sh: Shared,
+            cov: dict[int, np.ndarray | None]) -> tuple[list[Effect], float]:
+    """Add the best candidate, then refine everything accepted jointly (kept when it does not worsen
+    the fit or make an effect implausible); the accepted effects and the new chi-square."""
+    if best["fit"].others:
+        moved_to = {id(old): new for old, new in zip(refinable, best["fit"].others, strict=True)}
+        accepted = [moved_to.get(id(e), e) for e in accepted]
+    accepted = [*accepted, best["effect"]]
+    refinable = [e for e in accepted if KINDS[e.kind].refinable]
+    fixed = [e for e in accepted if not KINDS[e.kind].refinable]
+    jf = fit_effects(refinable, fixed, sh, max_nfev=300)
+    trial = list(jf.effects) + fixed
+    if jf.chi_square <= best["fit"].chi_square + 1e-9 and all(
+            KINDS[e.kind].plausibility(e, sh) is None for e in trial):
+        new_by_label = {id(old): new for old, new in zip(refinable, jf.effects, strict=True)}
+        accepted = [new_by_label.get(id(e), e) for e in accepted]
+        _store_cov(cov, accepted, refinable, jf)
+        return accepted, float(jf.chi_square)
+    cov[len(accepted) - 1] = best["fit"].covariance
+    return accepted, float(best["fit"].chi_square)
 
 
 def _store_cov(cov: dict[int, np.ndarray | None], accepted: list[Effect], refinable: list[Effect], jf: Fit) -> None:
@@ -277,21 +296,15 @@ def _rejected_row(r: dict[str, Any], rnd: int, M: int, reason: str | None) -> di
     if why == "not significant":
         why = (f"not significant: chi-square improvement {r['delta']:.4g} on {r['k']} parameter(s), "
                f"p = {r['p']:.3g} (needs < {ALPHA_LR / M:.3g}), BIC score {r['score']:.4g}")
+    # a rejected candidate's estimate and figures are nullable: null where its fit gave no
+    # finite value; the reason says why it was rejected (docs/service.md)
     row = {
-        "kind": e.kind, "parameters": _jsonable(_public(e)), "score": float(r["score"]),
-        "chi_square_improvement": float(r["delta"]), "n_params": int(r["k"]), "p_value": float(r["p"]),
+        "kind": e.kind, "parameters": nullable_floats(_public(e)), "score": nullable(r["score"]),
+        "chi_square_improvement": nullable(r["delta"]), "n_params": int(r["k"]), "p_value": nullable(r["p"]),
         "round": rnd + 1, "reason": why,
     }
     if "p_level" in r:
-        row["level_dependence_p_value"] = float(r["p_level"])
+        row["level_dependence_p_value"] = nullable(r["p_level"])
     return row
 
 
-def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, (np.floating, np.integer)):
-            out[k] = v.item()
-        else:
-            out[k] = v
-    return out

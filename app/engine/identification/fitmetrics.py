@@ -33,14 +33,15 @@ import numpy.typing as npt
 from app.engine.core.errors import DimensionMismatchError, NonFiniteError, UnknownChannelError
 from app.engine.core.fdata import FrequencyData
 from app.engine.core.frequency import evaluator
+from app.engine.core.jsonable import nullable
 from app.engine.core.statespace import ComplexArray, StateSpace, response_unit_factor
 
 if TYPE_CHECKING:  # pragma: no cover - import for annotations only
     from app.engine.identification.noise import NoiseEstimate
 
-def finite_or_none(value: float | None) -> float | None:
-    """``value``, or None when it is None, NaN or infinite (JSON has no inf)."""
-    return None if value is None or not math.isfinite(value) else float(value)
+#: The figures of a fit are nullable: a figure that is not finite (a constant channel's fit
+#: percent, an unbounded chi2 per dof) is null (app.engine.core.jsonable, docs/service.md).
+finite_or_none = nullable
 
 
 #: Magnitudes below this fraction of a channel's largest are clipped in the dB error,

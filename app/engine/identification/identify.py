@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -1044,7 +1044,74 @@ def _identify(
     criterion: str,
     n_averages: float | None,
 ) -> IdentificationResult:
+    """See :func:`identify`: check the request, fit the order(s), warn, realise the state form."""
     t0 = time.perf_counter()
+    rdeg = _check_options(state_form, criterion, relative_degree, velocity_outputs, max_order,
+                          omega_min_rad_s, omega_max_rad_s, n_averages)
+    sel = fd.select(outputs, inputs, omega_min_rad_s, omega_max_rad_s)
+    check_magnitudes(sel)
+    auto = isinstance(order, str)
+    if auto and order != "auto":
+        raise InvalidParameterError(f"order must be an integer or 'auto', not {order!r}", field="order")
+    if not auto:
+        _check_request(order, max_order, rdeg)  # type: ignore[arg-type]
+    outs, ins = list(sel.outputs), list(sel.inputs)
+    n_data = 2 * sel.response.size
+
+    def n_params_for(n: int) -> int:
+        return _n_params(n, len(outs), len(ins), rdeg)
+
+    if not auto and n_params_for(int(order)) >= n_data:  # type: ignore[arg-type]
+        raise InvalidParameterError(
+            f"order {order} needs {n_params_for(int(order))} parameters but the data has only "  # type: ignore[arg-type]
+            f"{n_data} real values (none left to judge the fit); lower the order or widen the band",
+            field="order",
+        )
+    noise = estimate_noise(sel, n_averages=n_averages)
+    w, used = _weights(sel, weighting, noise)
+    Y, W, outs, ins = _grid(sel, w)
+    s = np.asarray(1j * sel.omega_rad_s, dtype=np.complex128)
+    band = (float(sel.omega_rad_s[0]), float(sel.omega_rad_s[-1]))
+    _check_state_form(state_form, order, outs, velocity_outputs)
+    # noise variance in the fit's own weighted units: the information criteria then
+    # judge exactly the objective each candidate minimised
+    kappa2 = float(np.mean((w * noise.sigma) ** 2))
+
+    def run(n: int) -> _Trial:
+        fit = _fit_order(s, Y, W, n, rdeg)
+        sys = _assemble_model(fit, outs, ins, dict(sel.units), velocity_outputs)
+        metrics = fit_metrics(sel, model_response_on(sys, sel), n_params=fit.n_params, noise=noise)
+        chi2_w = 2.0 * fit.cost / kappa2
+        return _Trial(n, fit, sys, metrics, chi2_w + 2.0 * fit.n_params, chi2_w + fit.n_params * math.log(n_data))
+
+    candidates: list[Candidate] = []
+    if auto:
+        best = _search_orders(run, n_params_for, n_data, 2 if rdeg == 2 else 1, max_order, criterion, candidates)
+    else:
+        best = run(int(order))  # type: ignore[arg-type]
+    fit, sys, metrics = best.fit, best.sys, best.metrics
+    if not sys.is_stable():  # cannot happen by construction; checked, not assumed
+        raise NotConvergedError("the identified model is unstable", field="order")
+    poles = _pole_table(sys.A)
+    warnings = _fit_warnings(best, poles, band, sel, noise, outs, ins)
+    if state_form == "measured_outputs":
+        modal = sys
+        sys = _to_measured_outputs(sys)
+        _verify_realisation(sys, modal, sel)
+        metrics = fit_metrics(sel, model_response_on(sys, sel), n_params=fit.n_params, noise=noise)
+    return IdentificationResult(
+        model=sys, fit=metrics, order=best.order, poles=poles, n_params=fit.n_params, aic=best.aic, bic=best.bic,
+        iterations=fit.iterations, converged=fit.converged, weighting=used, noise=noise,
+        warnings=tuple(warnings), state_form=state_form, relative_degree=rdeg,
+        band_rad_s=band, criterion=criterion, candidates=tuple(candidates),
+        elapsed_s=time.perf_counter() - t0,
+    )
+
+
+def _check_options(state_form: str, criterion: str, relative_degree: int | None, velocity_outputs: bool,
+                   max_order: int, omega_min_rad_s: float | None, omega_max_rad_s: float | None,
+                   n_averages: float | None) -> int:
+    """Refuse bad options (naming the field); the relative degree to fit (1, or 2 with velocity outputs)."""
     if state_form not in ("modal", "measured_outputs"):
         raise InvalidParameterError(
             f"state_form must be modal or measured_outputs, not {state_form!r}", field="state_form"
@@ -1070,37 +1137,21 @@ def _identify(
         # a count of averaged spectra; below one (e.g. 1e-320) the noise level sqrt(1/n) overflows
         raise InvalidParameterError(f"n_averages must be a number of averages >= 1, got {n_averages:g}",
                                     field="n_averages")
-    sel = fd.select(outputs, inputs, omega_min_rad_s, omega_max_rad_s)
-    check_magnitudes(sel)
-    auto = isinstance(order, str)
-    if auto and order != "auto":
-        raise InvalidParameterError(f"order must be an integer or 'auto', not {order!r}", field="order")
-    if not auto:
-        _check_request(order, max_order, relative_degree)  # type: ignore[arg-type]
-    outs, ins = list(sel.outputs), list(sel.inputs)
-    n_data = 2 * sel.response.size
+    return relative_degree
 
-    def n_params_for(n: int) -> int:
-        p, m = len(outs), len(ins)
-        small = min(p, m)
-        n_c, n_r = n // 2, n % 2
-        n_lin = 2 * n_c + n_r
-        theta = 2 * n_c + n_r + (2 * n_c + n_r) * (small - 1)
-        lin = max(p, m) * (n_lin - (min(small, n_lin) if relative_degree == 2 else 0))
-        return theta + lin
 
-    if not auto and n_params_for(int(order)) >= n_data:  # type: ignore[arg-type]
-        raise InvalidParameterError(
-            f"order {order} needs {n_params_for(int(order))} parameters but the data has only "  # type: ignore[arg-type]
-            f"{n_data} real values (none left to judge the fit); lower the order or widen the band",
-            field="order",
-        )
-    noise = estimate_noise(sel, n_averages=n_averages)
-    w, used = _weights(sel, weighting, noise)
-    Y, W, outs, ins = _grid(sel, w)
-    s = np.asarray(1j * sel.omega_rad_s, dtype=np.complex128)
-    band = (float(sel.omega_rad_s[0]), float(sel.omega_rad_s[-1]))
+def _n_params(n: int, p: int, m: int, relative_degree: int) -> int:
+    """Real parameters of an order-n fit of p outputs and m inputs (poles, then the linear residues)."""
+    small = min(p, m)
+    n_c, n_r = n // 2, n % 2
+    n_lin = 2 * n_c + n_r
+    theta = 2 * n_c + n_r + (2 * n_c + n_r) * (small - 1)
+    lin = max(p, m) * (n_lin - (min(small, n_lin) if relative_degree == 2 else 0))
+    return theta + lin
 
+
+def _check_state_form(state_form: str, order: int | str, outs: Sequence[str], velocity_outputs: bool) -> None:
+    """Velocity outputs must not clash with measured ones; the measured-output form fixes the order."""
     if velocity_outputs:
         clash = [f"d{o}" for o in outs if f"d{o}" in outs]
         if clash:
@@ -1109,72 +1160,79 @@ def _identify(
                 "velocity outputs",
                 field="velocity_outputs",
             )
+    if state_form != "measured_outputs":
+        return
     n_out_model = len(outs) * (2 if velocity_outputs else 1)
-    if state_form == "measured_outputs":
-        if auto:
-            raise InvalidParameterError(
-                f"the measured-output form (eq. 5.19) fixes the order to the number of outputs "
-                f"({n_out_model}); give that order instead of 'auto'",
-                field="state_form",
-            )
-        if order != n_out_model:
-            raise InvalidParameterError(
-                f"the measured-output form (eq. 5.19) needs as many states as outputs: order {order} "
-                f"but {n_out_model} outputs ({', '.join(outs)}{' and their velocities' if velocity_outputs else ''})",
-                field="state_form",
-            )
-    # noise variance in the fit's own weighted units: the information criteria then
-    # judge exactly the objective each candidate minimised
-    kappa2 = float(np.mean((w * noise.sigma) ** 2))
+    if isinstance(order, str):
+        raise InvalidParameterError(
+            f"the measured-output form (eq. 5.19) fixes the order to the number of outputs "
+            f"({n_out_model}); give that order instead of 'auto'",
+            field="state_form",
+        )
+    if order != n_out_model:
+        raise InvalidParameterError(
+            f"the measured-output form (eq. 5.19) needs as many states as outputs: order {order} "
+            f"but {n_out_model} outputs ({', '.join(outs)}{' and their velocities' if velocity_outputs else ''})",
+            field="state_form",
+        )
 
-    def run(n: int) -> tuple[_Fit, StateSpace, FitMetrics, float, float]:
-        fit = _fit_order(s, Y, W, n, relative_degree)
-        sys = _assemble_model(fit, outs, ins, dict(sel.units), velocity_outputs)
-        metrics = fit_metrics(sel, model_response_on(sys, sel), n_params=fit.n_params, noise=noise)
-        chi2_w = 2.0 * fit.cost / kappa2
-        return fit, sys, metrics, chi2_w + 2.0 * fit.n_params, chi2_w + fit.n_params * math.log(n_data)
 
-    candidates: list[Candidate] = []
-    if auto:
-        best: tuple[float, int, _Fit, StateSpace, FitMetrics, float, float] | None = None
-        rising = 0
-        for n in range(2 if relative_degree == 2 else 1, max_order + 1):
-            if n_params_for(n) >= n_data:
-                break
-            try:
-                fit, sys, metrics, aic, bic = run(n)
-            except (NotConvergedError, np.linalg.LinAlgError) as exc:
-                candidates.append(Candidate(n, n_params_for(n), math.nan, None, None, None, False, str(exc)))
-                continue
-            crit = bic if criterion == "bic" else aic
-            candidates.append(Candidate(n, fit.n_params, metrics.nrmse, metrics.chi2_per_dof, aic, bic,
-                                        fit.converged))
-            if best is None or crit < best[0]:
-                best = (crit, n, fit, sys, metrics, aic, bic)
-                rising = 0
-            else:
-                rising += 1
-            # stop once the criterion has risen for AUTO_PATIENCE orders past a fit that
-            # reaches the noise floor: further orders only fit noise
-            best_floor = best[4].chi2_per_dof is not None and best[4].chi2_per_dof < AUTO_FLOOR_CHI2
-            if rising >= AUTO_PATIENCE and best_floor:
-                break
-        if best is None:
-            raise NotConvergedError(
-                "no candidate order could be fitted: " + "; ".join(c.error or "" for c in candidates),
-                field="order",
-            )
-        _, n_best, fit, sys, metrics, aic, bic = best
-    else:
-        n_best = int(order)  # type: ignore[arg-type]
-        fit, sys, metrics, aic, bic = run(n_best)
+@dataclass(frozen=True)
+class _Trial:
+    """One fitted order with its metrics and information criteria."""
 
+    order: int
+    fit: _Fit
+    sys: StateSpace
+    metrics: FitMetrics
+    aic: float
+    bic: float
+
+
+def _search_orders(run: Callable[[int], _Trial], n_params_for: Callable[[int], int], n_data: int, lowest: int,
+                   max_order: int, criterion: str, candidates: list[Candidate]) -> _Trial:
+    """Order 'auto': fit increasing orders, keep the lowest criterion, stop past the noise floor.
+
+    Every order tried is appended to ``candidates`` (with its error when it failed).
+    """
+    best: tuple[float, _Trial] | None = None
+    rising = 0
+    for n in range(lowest, max_order + 1):
+        if n_params_for(n) >= n_data:
+            break
+        try:
+            trial = run(n)
+        except (NotConvergedError, np.linalg.LinAlgError) as exc:
+            candidates.append(Candidate(n, n_params_for(n), math.nan, None, None, None, False, str(exc)))
+            continue
+        crit = trial.bic if criterion == "bic" else trial.aic
+        candidates.append(Candidate(n, trial.fit.n_params, trial.metrics.nrmse, trial.metrics.chi2_per_dof,
+                                    trial.aic, trial.bic, trial.fit.converged))
+        if best is None or crit < best[0]:
+            best = (crit, trial)
+            rising = 0
+        else:
+            rising += 1
+        # stop once the criterion has risen for AUTO_PATIENCE orders past a fit that
+        # reaches the noise floor: further orders only fit noise
+        floor = best[1].metrics.chi2_per_dof
+        if rising >= AUTO_PATIENCE and floor is not None and floor < AUTO_FLOOR_CHI2:
+            break
+    if best is None:
+        raise NotConvergedError(
+            "no candidate order could be fitted: " + "; ".join(c.error or "" for c in candidates),
+            field="order",
+        )
+    return best[1]
+
+
+def _fit_warnings(best: _Trial, poles: Sequence[Mapping[str, Any]], band: tuple[float, float], sel: FrequencyData,
+                  noise: NoiseEstimate, outs: list[str], ins: list[str]) -> list[str]:
+    """What the fit report warns about: no convergence, poles out of band, misfit, weak poles, noise."""
+    fit, sys, metrics = best.fit, best.sys, best.metrics
     warnings: list[str] = []
     if not fit.converged:
         warnings.append(f"the nonlinear refinement did not converge ({fit.message}); treat the fit with care")
-    if not sys.is_stable():  # cannot happen by construction; checked, not assumed
-        raise NotConvergedError("the identified model is unstable", field="order")
-    poles = _pole_table(sys.A)
     for row in poles:
         if not (band[0] <= row["omega_n_rad_s"] <= band[1]):
             kind = "real pole" if row["real"] else f"pole pair (zeta {row['zeta']:.3g})"
@@ -1193,7 +1251,7 @@ def _identify(
         for wn, zeta in _light_modes_left(sel, sel.response - g_model, noise.sigma, band):
             warnings.append(
                 f"a lightly damped mode near {wn:.4g} rad/s (zeta about {zeta:.2g}) is left in the "
-                f"residual: the data holds more modes than order {n_best} covers"
+                f"residual: the data holds more modes than order {best.order} covers"
             )
     for wn, zeta, share in _weak_modes(fit, sel, outs, ins, noise.sigma):
         kind = f"real pole at {wn:.4g} rad/s" if zeta >= 1.0 else f"pair at {wn:.4g} rad/s (zeta {zeta:.2g})"
@@ -1206,15 +1264,4 @@ def _identify(
             f"the noise is {noise.level:.2g} of the response (relative RMS): the data hold little to identify, "
             "and the model mostly reflects the noise"
         )
-    modal = sys
-    if state_form == "measured_outputs":
-        sys = _to_measured_outputs(sys)
-        _verify_realisation(sys, modal, sel)
-        metrics = fit_metrics(sel, model_response_on(sys, sel), n_params=fit.n_params, noise=noise)
-    return IdentificationResult(
-        model=sys, fit=metrics, order=n_best, poles=poles, n_params=fit.n_params, aic=aic, bic=bic,
-        iterations=fit.iterations, converged=fit.converged, weighting=used, noise=noise,
-        warnings=tuple(warnings), state_form=state_form, relative_degree=relative_degree,
-        band_rad_s=band, criterion=criterion, candidates=tuple(candidates),
-        elapsed_s=time.perf_counter() - t0,
-    )
+    return warnings

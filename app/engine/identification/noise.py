@@ -50,6 +50,7 @@ import numpy.typing as npt
 
 from app.engine.core.errors import InvalidParameterError
 from app.engine.core.fdata import FrequencyData
+from app.engine.core.jsonable import nullable
 from app.engine.core.statespace import FloatArray
 
 NoiseSource = Literal["std", "coherence", "estimated"]
@@ -97,9 +98,8 @@ class NoiseEstimate:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the per-point sigma is left out; it is as large as the data)."""
-        def f(x: float) -> float | None:
-            return float(x) if math.isfinite(x) else None
-
+        # nullable: a level is not finite when the data cannot give one (docs/service.md)
+        f = nullable
         return {
             "level": f(self.level), "level_abs": f(self.level_abs), "per_channel": [f(x) for x in self.per_channel],
             "source": self.source, "model": self.model, "n_averages": self.n_averages,
@@ -226,27 +226,40 @@ def estimate_noise(
         shape2 = np.abs(y) ** 2 * (1.0 - g2) / g2  # sigma^2 * n_d
         if n_averages is None:
             assert a is not None
-            idx = np.arange(a.shape[0])[:, None] + np.arange(q)[None, :]
-            ratios = []
-            for k in range(y.shape[0]):
-                d = _window_squares(y[k], a)
-                s = np.sum(a**2 * shape2[k][idx], axis=1)
-                ok = s > 0
-                ratios.append(d[ok] / s[ok])
-            r = np.concatenate(ratios)
-            med = float(np.median(r)) if r.size else 0.0
-            if med <= 0:
-                raise InvalidParameterError(
-                    "the coherence is 1 everywhere and the data shows no roughness; give std",
-                    field="coherence",
-                )
-            n_avg = math.log(2.0) / med
+            n_avg = _averages_from_roughness(y, shape2, a, q)
             sigma = np.sqrt(shape2 / n_avg)
             return _finish(fd, np.maximum(sigma, floor), "coherence", "coherence", n_avg, True)
         sigma = np.sqrt(shape2 / n_averages)
         return _finish(fd, np.maximum(sigma, floor), "coherence", "coherence", float(n_averages), False)
 
     assert a is not None
+    sig, model = _roughness_sigma(y, a, q)
+    return _finish(fd, np.maximum(sig, floor), "estimated", model)
+
+
+def _averages_from_roughness(y: npt.NDArray[np.complex128], shape2: FloatArray, a: FloatArray, q: int) -> float:
+    """The number of averages behind a coherence column, from the data's roughness: the median ratio
+    of the windows' squared annihilated data to their coherence-shaped variance."""
+    idx = np.arange(a.shape[0])[:, None] + np.arange(q)[None, :]
+    ratios = []
+    for k in range(y.shape[0]):
+        d = _window_squares(y[k], a)
+        s = np.sum(a**2 * shape2[k][idx], axis=1)
+        ok = s > 0
+        ratios.append(d[ok] / s[ok])
+    r = np.concatenate(ratios)
+    med = float(np.median(r)) if r.size else 0.0
+    if med <= 0:
+        raise InvalidParameterError(
+            "the coherence is 1 everywhere and the data shows no roughness; give std",
+            field="coherence",
+        )
+    return math.log(2.0) / med
+
+
+def _roughness_sigma(y: npt.NDArray[np.complex128], a: FloatArray, q: int) -> tuple[FloatArray, str]:
+    """Per-point sigma from the roughness, per channel the better of an additive and a proportional
+    noise model (the narrower spread of the normalised window squares); the model's name."""
     sig = np.empty(y.shape, dtype=np.float64)
     models: list[str] = []
     for k in range(y.shape[0]):
@@ -265,8 +278,7 @@ def estimate_noise(
         else:
             sig[k] = math.sqrt(s2_add)
             models.append("additive")
-    model = models[0] if len(set(models)) == 1 else "mixed:" + ",".join(models)
-    return _finish(fd, np.maximum(sig, floor), "estimated", model)
+    return sig, models[0] if len(set(models)) == 1 else "mixed:" + ",".join(models)
 
 
 def _finish(

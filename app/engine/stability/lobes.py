@@ -31,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from app.engine.core.errors import InvalidParameterError, NonFiniteError
+from app.engine.core.jsonable import nullable
 from app.engine.core.statespace import FloatArray, StateSpace
 from app.engine.stability.bmax import (
     ChannelResponse,
@@ -95,7 +96,8 @@ class LobeDiagram:
             "lobes": [lobe.to_dict() for lobe in self.lobes],
             "envelope": {
                 "spindle_speed_rpm": list(self.envelope_speed_rpm),
-                "b_lim": [None if not np.isfinite(b) else b for b in self.envelope_b_lim],
+                # nullable: no chatter frequency meets the phase condition there (no limit)
+                "b_lim": [nullable(b) for b in self.envelope_b_lim],
             },
             "asymptote": self.asymptote,
             "b_lim_unit": self.b_lim_unit,

@@ -343,19 +343,7 @@ def _pd_optimum(
     loop = RankOneLoop.build(A0, b, c)
     ch = _KdChannel(A0, b, c, model.B[:, ii], model.C[oi, :], float(model.D[oi, ii]))
 
-    extend = 0
-    while True:
-        grid = np.unique(np.concatenate([np.linspace(lo, hi, points), [kd_base]]))
-        locus = affine_root_locus(A0, A1, grid, gain_name="kd_Ns_per_m",
-                                  radius_rad_s=4.0 * abs(tool), check_gains=3)
-        locus = label_branches(locus, kd_base, {"tool_bending": tool})
-        branch = locus.branch("tool_bending")
-        zeta = -branch.real / np.abs(branch)
-        i = int(np.argmax(zeta))
-        if i < zeta.size - 1 or kd_max is not None or extend >= 3:
-            break
-        hi *= 3.0
-        extend += 1
+    locus, branch, zeta, i = _tool_damping_sweep(A0, A1, lo, hi, points, kd_base, tool, extend=kd_max is None)
     gains = locus.gains
     interior = 0 < i < gains.size - 1
     kappa_pole = {float(k): complex(p) for k, p in zip(gains, branch, strict=True)}
@@ -417,6 +405,24 @@ def _pd_optimum(
         pinning_distance=dist, kd_range=(float(gains[0]), float(gains[-1])),
         chatter_frequency_at_opt_rad_s=wc_opt, chatter_frequency_base_rad_s=wc_base,
     )
+
+
+def _tool_damping_sweep(A0: FloatArray, A1: FloatArray, lo: float, hi: float, points: int, kd_base: float,
+                        tool: complex, extend: bool) -> tuple[RootLocus, ComplexArray, FloatArray, int]:
+    """The root locus over [lo, hi] (and the base K_D) with the tool branch's damping and its
+    maximum; with ``extend`` the range grows (up to 3 times, x 3) while the maximum sits at its end."""
+    for n_extended in range(4):
+        grid = np.unique(np.concatenate([np.linspace(lo, hi, points), [kd_base]]))
+        locus = affine_root_locus(A0, A1, grid, gain_name="kd_Ns_per_m",
+                                  radius_rad_s=4.0 * abs(tool), check_gains=3)
+        locus = label_branches(locus, kd_base, {"tool_bending": tool})
+        branch = locus.branch("tool_bending")
+        zeta = -branch.real / np.abs(branch)
+        i = int(np.argmax(zeta))
+        if i < zeta.size - 1 or not extend or n_extended >= 3:
+            break
+        hi *= 3.0
+    return locus, branch, zeta, i
 
 
 def _pinning(loop: RankOneLoop, locus: RootLocus, branch: ComplexArray, k_end: float,

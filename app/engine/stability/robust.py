@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -170,6 +171,14 @@ def sample_uniforms(n_params: int, start: int, stop: int, seed: int, sampling: s
 
 # --------------------------------------------------------------------------- the fast path
 
+_TOKEN = re.compile(r"([^.\[\]]+)|\[(\d+)\]")
+
+
+def _tokens(path: str) -> list[str | int]:
+    """``"actuators[0].kd_Ns_per_m"`` -> ``["actuators", 0, "kd_Ns_per_m"]`` (the rig's path syntax)."""
+    return [m.group(1) if m.group(1) is not None else int(m.group(2)) for m in _TOKEN.finditer(path)]
+
+
 _NON_STRUCTURAL = ("actuators", "sensors", "mode_criterion", "name", "description", "assumptions")
 
 
@@ -249,10 +258,12 @@ class RigSampler:
     output: str = "y_t"
     input: str = "w"
     _cache: dict[str, _Structure] = field(default_factory=dict, repr=False, compare=False)
+    _base_json: str | None = field(default=None, repr=False, compare=False)
+    _tokens: list[list[str | int]] = field(default_factory=list, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for p in self.paths:
-            v = get_parameter(self.desc, p)
+            v = get_parameter(self.desc, p)  # refuses a path that does not exist (field = the path)
             if isinstance(v, bool) or not isinstance(v, int | float):
                 raise InvalidParameterError(f"parameter {p!r} is not a number in the rig (it is {v!r})", field=p)
         if self.output not in [s.output for s in self.desc.sensors]:
@@ -277,10 +288,27 @@ class RigSampler:
             self._cache[key] = s
         return s
 
+    def with_values(self, values: Sequence[float] | FloatArray) -> RigDescription:
+        """The rig with ``values`` at ``paths``, re-validated (as :func:`with_parameters`).
+
+        The document is copied through JSON text, not ``copy.deepcopy`` (10 x faster on the
+        seed rig: 0.2 against 2 ms, a tenth of a sample's cost).
+        """
+        if self._base_json is None:
+            self._base_json = json.dumps(self.desc.to_dict())
+            self._tokens = [_tokens(p) for p in self.paths]
+        doc = json.loads(self._base_json)
+        for tokens, v in zip(self._tokens, values, strict=True):
+            node = doc
+            for t in tokens[:-1]:
+                node = node[t]
+            node[tokens[-1]] = float(v)
+        return RigDescription.from_dict(doc)
+
     def evaluate(self, values: Sequence[float] | FloatArray) -> SampleResult:
         """b_max of the rig with ``values`` at ``paths`` (one BLAS thread: see module doc)."""
         try:
-            desc = with_parameters(self.desc, dict(zip(self.paths, (float(v) for v in values), strict=True)))
+            desc = self.with_values(values)
         except EngineError as exc:
             return SampleResult(0.0, 0.0, "invalid", str(exc))
         try:

@@ -384,6 +384,47 @@ def calibrate(
     """
     tg = parse_targets(targets)
     ps = parse_parameters(desc, parameters)
+    base = build_rig(desc)
+    _check_request(tg, ps, regularisation, base)
+    obj = _Objective(desc, tg, ps, base, regularisation)
+    _check_start(tg, obj.quantities(obj.x0), obj.values, obj.weights, obj.denom)
+    if regularisation == 0 and len(ps) > 1:
+        _check_identifiable(ps, obj.x0, obj.lower, obj.upper, obj.scale,
+                            lambda x: obj.weights * obj.quantities(x) / obj.denom)
+    try:
+        sol = scipy.optimize.least_squares(obj.residuals, obj.x0, bounds=(obj.lower, obj.upper), x_scale=obj.scale,
+                                           diff_step=1e-6, max_nfev=max_evaluations, method="trf")
+    except EngineError as exc:
+        raise InvalidParameterError(
+            f"a trial parameter set made the rig invalid ({exc.detail}); narrow the bounds", field="parameters"
+        ) from None
+    if sol.status == 0:
+        raise NotConvergedError(f"calibration did not converge in {max_evaluations} model evaluations",
+                                field="parameters")
+    x = np.clip(sol.x, obj.lower, obj.upper)
+    m, match = obj.model_at(x)
+    low_mac = [(t, mac) for t, (_, mac) in match.items() if mac < MIN_MAC]
+    if low_mac:
+        raise InvalidParameterError(
+            f"target mode {low_mac[0][0]} no longer resembles any mode of the updated model (MAC "
+            f"{low_mac[0][1]:.2f}); the parameters moved the structure too far", field="parameters")
+    q = obj.quantities(x)
+    sens = obj.sensitivities(x, q)
+    fitted = tuple(
+        FittedParameter(p.path, p.initial, float(v), p.lower, p.upper,
+                        bool(np.isclose(v, p.lower, rtol=1e-9, atol=0) or np.isclose(v, p.upper, rtol=1e-9, atol=0)),
+                        tuple(float(s) for s in sens[:, k]))
+        for k, (p, v) in enumerate(zip(ps, x, strict=True)))
+    res = tuple(TargetResidual(t, float(qv), float((qv - t.value) / d))
+                for t, qv, d in zip(tg, q, obj.denom, strict=True))
+    rig = with_parameters(desc, {p.path: float(v) for p, v in zip(ps, x, strict=True)})
+    matched = tuple((t, m.modes[j].index, mac) for t, (j, mac) in sorted(match.items()))
+    return CalibrationResult(rig, fitted, res, matched, float(sol.cost), int(sol.nfev), bool(sol.status > 0),
+                             str(sol.message))
+
+
+def _check_request(tg: Sequence[Target], ps: Sequence[Parameter], regularisation: float, base: RigModel) -> None:
+    """Refuse an ill-posed request before any fit: the regularisation, the counts, target modes and points."""
     if not np.isfinite(regularisation) or not 0 <= regularisation <= MAX_REGULARISATION:
         raise InvalidParameterError(f"regularisation must be in [0, {MAX_REGULARISATION:g}], got {regularisation:g}",
                                     field="regularisation")
@@ -391,7 +432,6 @@ def calibrate(
         raise InvalidParameterError(
             f"{len(ps)} parameters but only {len(tg)} targets: the fit is not determined; add targets, "
             "drop parameters or give a regularisation weight", field="parameters")
-    base = build_rig(desc)
     n_modes = len(base.modes)
     for i, t in enumerate(tg):
         if t.mode > n_modes:
@@ -410,29 +450,44 @@ def calibrate(
             raise InvalidParameterError(
                 f"distance {dist} m is outside the structure (0 to {chain.total_length_m:.6g} m)",
                 field=f"{where}.distance_m")
-    wanted = sorted({t.mode for t in tg})
-    ref_shapes = _nodal_shapes(base)[:, [m - 1 for m in wanted]]
-    scale = np.array([p.upper - p.lower for p in ps])
-    x0 = np.array([p.initial for p in ps])
-    lower = np.array([p.lower for p in ps])
-    upper = np.array([p.upper for p in ps])
-    cache: dict[bytes, tuple[RigModel, dict[int, tuple[int, float]]]] = {}
 
-    def model_at(x: FloatArray) -> tuple[RigModel, dict[int, tuple[int, float]]]:
+
+class _Objective:
+    """The least-squares problem: trial rigs (cached by parameter values), their modes matched to the
+    targets' by MAC, the weighted relative residuals and the regularisation."""
+
+    def __init__(self, desc: RigDescription, tg: Sequence[Target], ps: Sequence[Parameter], base: RigModel,
+                 regularisation: float) -> None:
+        self.desc, self.tg, self.ps, self.regularisation = desc, tg, ps, regularisation
+        self.wanted = sorted({t.mode for t in tg})
+        self.ref_shapes = _nodal_shapes(base)[:, [m - 1 for m in self.wanted]]
+        self.scale = np.array([p.upper - p.lower for p in ps])
+        self.x0 = np.array([p.initial for p in ps])
+        self.lower = np.array([p.lower for p in ps])
+        self.upper = np.array([p.upper for p in ps])
+        self.values = np.array([t.value for t in tg])
+        self.weights = np.array([t.weight for t in tg])
+        self.denom = np.array([t.value if t.kind == "natural_frequency" else
+                               max(t.value, 0.01) if t.kind == "damping_ratio" else 1.0 for t in tg])
+        self._cache: dict[bytes, tuple[RigModel, dict[int, tuple[int, float]]]] = {}
+
+    def model_at(self, x: FloatArray) -> tuple[RigModel, dict[int, tuple[int, float]]]:
+        """The rig at parameters ``x`` and, per target mode, its matched mode (index, MAC)."""
         key = np.asarray(x, dtype=np.float64).tobytes()
-        if key not in cache:
-            rig = with_parameters(desc, {p.path: float(v) for p, v in zip(ps, x, strict=True)})
+        if key not in self._cache:
+            rig = with_parameters(self.desc, {p.path: float(v) for p, v in zip(self.ps, x, strict=True)})
             m = build_rig(rig)
-            mac = _mac(ref_shapes, _nodal_shapes(m))
+            mac = _mac(self.ref_shapes, _nodal_shapes(m))
             rows, cols = scipy.optimize.linear_sum_assignment(-mac)
-            match = {wanted[r]: (int(c), float(mac[r, c])) for r, c in zip(rows, cols, strict=True)}
-            cache[key] = (m, match)
-        return cache[key]
+            match = {self.wanted[r]: (int(c), float(mac[r, c])) for r, c in zip(rows, cols, strict=True)}
+            self._cache[key] = (m, match)
+        return self._cache[key]
 
-    def quantities(x: FloatArray) -> FloatArray:
-        m, match = model_at(x)
-        out = np.empty(len(tg))
-        for i, t in enumerate(tg):
+    def quantities(self, x: FloatArray) -> FloatArray:
+        """The targeted modal quantities of the rig at ``x``."""
+        m, match = self.model_at(x)
+        out = np.empty(len(self.tg))
+        for i, t in enumerate(self.tg):
             if t.mode not in match:
                 raise InvalidParameterError(
                     f"a trial rig has fewer modes than target mode {t.mode} needs", field="parameters")
@@ -446,58 +501,23 @@ def calibrate(
                 out[i] = _shape_value(m, j, t.position)
         return out
 
-    values = np.array([t.value for t in tg])
-    weights = np.array([t.weight for t in tg])
-    denom = np.array([t.value if t.kind == "natural_frequency" else
-                      max(t.value, 0.01) if t.kind == "damping_ratio" else 1.0 for t in tg])
-
-    def residuals(x: FloatArray) -> FloatArray:
-        r = weights * (quantities(x) - values) / denom
+    def residuals(self, x: FloatArray) -> FloatArray:
+        r = self.weights * (self.quantities(x) - self.values) / self.denom
         if not np.all(np.isfinite(r)):
             raise InvalidParameterError("a trial parameter set gave non-finite modal data", field="parameters")
-        if regularisation > 0:
-            r = np.concatenate([r, regularisation * (x - x0) / scale])
+        if self.regularisation > 0:
+            r = np.concatenate([r, self.regularisation * (x - self.x0) / self.scale])
         return r
 
-    _check_start(tg, quantities(x0), values, weights, denom)
-    if regularisation == 0 and len(ps) > 1:
-        _check_identifiable(ps, x0, lower, upper, scale, lambda x: weights * quantities(x) / denom)
-
-    try:
-        sol = scipy.optimize.least_squares(residuals, x0, bounds=(lower, upper), x_scale=scale,
-                                           diff_step=1e-6, max_nfev=max_evaluations, method="trf")
-    except EngineError as exc:
-        raise InvalidParameterError(
-            f"a trial parameter set made the rig invalid ({exc.detail}); narrow the bounds", field="parameters"
-        ) from None
-    if sol.status == 0:
-        raise NotConvergedError(f"calibration did not converge in {max_evaluations} model evaluations",
-                                field="parameters")
-    x = np.clip(sol.x, lower, upper)
-    m, match = model_at(x)
-    low_mac = [(t, mac) for t, (_, mac) in match.items() if mac < MIN_MAC]
-    if low_mac:
-        raise InvalidParameterError(
-            f"target mode {low_mac[0][0]} no longer resembles any mode of the updated model (MAC "
-            f"{low_mac[0][1]:.2f}); the parameters moved the structure too far", field="parameters")
-    q = quantities(x)
-    # normalised sensitivities d log q / d log p by central differences at the solution
-    sens = np.zeros((len(tg), len(ps)))
-    for k in range(len(ps)):
-        h = 1e-4 * max(abs(x[k]), scale[k] * 1e-3)
-        xp, xm = x.copy(), x.copy()
-        xp[k] = min(x[k] + h, upper[k])
-        xm[k] = max(x[k] - h, lower[k])
-        dq = (quantities(xp) - quantities(xm)) / (xp[k] - xm[k])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sens[:, k] = np.where(q != 0, dq * x[k] / q, 0.0)
-    fitted = tuple(
-        FittedParameter(p.path, p.initial, float(v), p.lower, p.upper,
-                        bool(np.isclose(v, p.lower, rtol=1e-9, atol=0) or np.isclose(v, p.upper, rtol=1e-9, atol=0)),
-                        tuple(float(s) for s in sens[:, k]))
-        for k, (p, v) in enumerate(zip(ps, x, strict=True)))
-    res = tuple(TargetResidual(t, float(qv), float((qv - t.value) / d)) for t, qv, d in zip(tg, q, denom, strict=True))
-    rig = with_parameters(desc, {p.path: float(v) for p, v in zip(ps, x, strict=True)})
-    matched = tuple((t, m.modes[j].index, mac) for t, (j, mac) in sorted(match.items()))
-    return CalibrationResult(rig, fitted, res, matched, float(sol.cost), int(sol.nfev), bool(sol.status > 0),
-                             str(sol.message))
+    def sensitivities(self, x: FloatArray, q: FloatArray) -> FloatArray:
+        """Normalised sensitivities d log q / d log p by central differences at ``x`` (targets x parameters)."""
+        sens = np.zeros((len(self.tg), len(self.ps)))
+        for k in range(len(self.ps)):
+            h = 1e-4 * max(abs(x[k]), self.scale[k] * 1e-3)
+            xp, xm = x.copy(), x.copy()
+            xp[k] = min(x[k] + h, self.upper[k])
+            xm[k] = max(x[k] - h, self.lower[k])
+            dq = (self.quantities(xp) - self.quantities(xm)) / (xp[k] - xm[k])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                sens[:, k] = np.where(q != 0, dq * x[k] / q, 0.0)
+        return sens

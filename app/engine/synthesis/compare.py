@@ -22,6 +22,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.optimize
 
+from app.engine.core.jsonable import nullable_floats, plain
 from app.engine.synthesis.design import SynthesisResult, cutting_metrics
 from app.engine.synthesis.plant import GeneralizedPlant
 from app.engine.synthesis.verify import Controller, closed_loop, eigvals, h2_norm, hinf_norm
@@ -111,10 +112,9 @@ def comparison(plant: GeneralizedPlant, result: SynthesisResult) -> list[dict[st
 
 def report(plant: GeneralizedPlant, result: SynthesisResult) -> dict[str, Any]:
     """The answer of the API and the CLI ``--json``: the result plus the comparison table."""
-    from app.engine.synthesis.design import json_clean
-
     out = result.to_dict()
-    out["comparison"] = json_clean(comparison(plant, result))
+    # the table's figures are nullable as the metrics are (an unbounded b_max or H2 is null)
+    out["comparison"] = plain([nullable_floats(row) for row in comparison(plant, result)])
     return out
 
 

@@ -39,6 +39,7 @@ from app.engine.core.errors import (
     InvalidParameterError,
     NotConvergedError,
 )
+from app.engine.core.jsonable import nullable, nullable_floats, plain
 from app.engine.synthesis import lmi
 from app.engine.synthesis.plant import (
     Channel,
@@ -164,31 +165,9 @@ class Check:
     note: str = ""
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "bound": _num(self.bound), "achieved": _num(self.achieved), "ok": self.ok, "note": self.note}
-
-
-def _num(x: float | None) -> float | None:
-    """JSON has no inf or NaN: both become null (an infinite b_max carries a note)."""
-    if x is None or not np.isfinite(x):
-        return None
-    return float(x)
-
-
-def json_clean(obj: Any) -> Any:
-    """Plain JSON types, recursively: numpy scalars to Python, NaN and inf to None."""
-    if isinstance(obj, dict):
-        return {str(k): json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_clean(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return _num(float(obj))
-    return obj
+        # nullable: an unbounded quantity (b_max with no stability limit) is null, the note says why
+        return {"name": self.name, "bound": nullable(self.bound), "achieved": nullable(self.achieved), "ok": self.ok,
+                "note": self.note}
 
 
 @dataclass(frozen=True)
@@ -252,20 +231,23 @@ class SynthesisResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready plain types (the API answer and the CLI ``--json``)."""
-        return json_clean({
+        # the objective figures and the metrics are nullable where unbounded (b_max with no
+        # stability limit, with its note; H2 of a loop with feedthrough); anything else that
+        # is not finite is refused by plain (docs/service.md)
+        return plain({
             "method": self.method,
             "structure": self.structure,
             "controller": self.controller_dict(),
-            "optimum": _num(self.optimum),
-            "bound": _num(self.bound),
-            "achieved": _num(self.achieved),
+            "optimum": nullable(self.optimum),
+            "bound": nullable(self.bound),
+            "achieved": nullable(self.achieved),
             "verified": self.verified,
             "reason": self.reason,
             "solver": self.solver,
             "solver_status": self.solver_status,
             "checks": [c.to_dict() for c in self.checks],
             "closed_loop_poles": [[float(p.real), float(p.imag)] for p in self.closed_loop_poles],
-            "metrics": dict(self.metrics),
+            "metrics": nullable_floats(self.metrics),
             "constraints": self.constraints.to_dict(),
             "scaling": self.scaling,
             "timings_s": dict(self.timings_s),
@@ -468,6 +450,54 @@ def synthesize(
         The reconstructed controller failed an independent check.
     """
     t0 = time.perf_counter()
+    cons, output_feedback = _checked_request(plant, method, solver, backoff, constraints)
+    if method == "lqr":
+        return _lqr(plant, cons, solver, t0)
+    pr, S = _scaled_problem(plant, cons, output_feedback, scale)
+    fixed_hinf_s: float | None = None
+    if method == "mixed":
+        fixed_hinf_s = _mixed_hinf_bound(pr, solver)
+        cons = pr.cons
+    timings: dict[str, float] = {}
+    t1 = time.perf_counter()
+    extra: dict[str, Any] = {}
+    K_y: FloatArray | None
+    lyap_active = False
+    if method == "bmax" and not output_feedback:
+        K_x, optimum, bound, extra = _bmax_state_feedback(plant, pr, solver, backoff)
+        status = "optimal"
+        timings["lmi"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        K_y = K_x @ np.linalg.inv(plant.C2)
+        ctrl = Controller.static(K_y)
+    else:
+        opt_s, bound_s, v2, status, lyap_active = _optimum_and_certificate(pr, method, solver, backoff, fixed_hinf_s)
+        timings["lmi"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        optimum = _to_original(pr, method, opt_s)
+        bound = _to_original(pr, method, bound_s)
+        ctrl, K_y = _controller_of(plant, S, v2, output_feedback)
+    checks, poles, metrics, achieved = _verify(plant, ctrl, method, cons, bound, optimum, K_y, S, lyap_active)
+    timings["verify"] = time.perf_counter() - t2
+    timings["total"] = time.perf_counter() - t0
+    bad = [c for c in checks if not c.ok]
+    reason = "; ".join(f"{c.name}: {c.note}" for c in bad)
+    result = SynthesisResult(
+        method=method, structure="output_feedback" if output_feedback else "state_feedback",
+        controller=ctrl, K=K_y, u_names=plant.u_names, y_names=plant.y_names,
+        optimum=optimum, bound=bound, achieved=achieved, verified=not bad, reason=reason,
+        solver=solver, solver_status=status, checks=tuple(checks), closed_loop_poles=poles,
+        metrics=metrics, constraints=cons, scaling=S.kind, timings_s=timings, extra=extra,
+    )
+    if bad and raise_unverified:
+        raise VerificationError(f"the {method} design failed verification: {reason}", field="method")
+    return result
+
+
+def _checked_request(plant: GeneralizedPlant, method: str, solver: str, backoff: float,
+                     constraints: Constraints | Mapping[str, Any] | None) -> tuple[Constraints, bool]:
+    """Refuse a bad request (naming the field); the constraints with the method's defaults, and
+    whether the design is output feedback (the measurements do not give the state)."""
     if method not in METHODS:
         raise InvalidParameterError(f"unknown method {method!r}; choose one of {list(METHODS)}", field="method")
     if solver not in lmi.SOLVERS:
@@ -498,9 +528,12 @@ def synthesize(
         # beyond a few times the fastest modelled pole a reduced model says nothing
         band = BMAX_BAND_FACTOR * float(np.max(np.abs(eigvals(plant.A))))
         cons = replace(cons, max_natural_frequency_rad_s=band)
-    if method == "lqr":
-        return _lqr(plant, cons, solver, t0)
+    return cons, output_feedback
 
+
+def _scaled_problem(plant: GeneralizedPlant, cons: Constraints, output_feedback: bool, scale: bool,
+                    ) -> tuple[_Problem, Scaling]:
+    """The scaled problem with its normalised channels (main, effort, cutting) and the scaling."""
     # D22 != 0: design for y~ = y - D22 u, fix up the controller afterwards
     p0 = replace(plant, D22=np.zeros_like(plant.D22)) if np.any(plant.D22 != 0) else plant
     S = choose_scaling(p0) if scale else identity_scaling(p0)
@@ -511,94 +544,73 @@ def synthesize(
         cutting, cutting_f = _normalise(S.channel(p0.cutting))
     else:
         cutting, cutting_f = None, 1.0
-    pr = _Problem(sp, S, output_feedback, main, main_f, effort, effort_f, cutting, cutting_f, cons)
+    return _Problem(sp, S, output_feedback, main, main_f, effort, effort_f, cutting, cutting_f, cons), S
 
-    fixed_hinf_s: float | None = None
-    timings: dict[str, float] = {}
-    if method == "mixed":
-        if cons.max_hinf is None:
-            prob, *_rest, gvar, _ = _build(pr, "mixed_gamma", None, solver, LYAP_MAX, None)
-            _solve_or_name(prob, solver, "H-infinity optimum for the mixed bound", pr, "hinf", None)
-            fixed_hinf_s = DEFAULT_MIXED_HINF_FACTOR * float(gvar.value)
-            cons = replace(cons, max_hinf=fixed_hinf_s * main_f)
-            pr.cons = cons
-        else:
-            fixed_hinf_s = cons.max_hinf / main_f
-    t1 = time.perf_counter()
-    extra: dict[str, Any] = {}
-    K_y: FloatArray | None
-    lyap_active = False
-    if method == "bmax" and not output_feedback:
-        K_x, optimum, bound, extra = _bmax_state_feedback(plant, pr, solver, backoff)
-        status = "optimal"
-        timings["lmi"] = time.perf_counter() - t1
-        t2 = time.perf_counter()
-        K_y = K_x @ np.linalg.inv(plant.C2)
-        ctrl = Controller.static(K_y)
-    else:
-        lyap_bound = LYAP_MAX
+
+def _mixed_hinf_bound(pr: _Problem, solver: str) -> float:
+    """The mixed method's H-infinity bound in scaled units: the request's, or a factor above the optimum
+    (then recorded in ``pr.cons``)."""
+    if pr.cons.max_hinf is not None:
+        return pr.cons.max_hinf / pr.main_f
+    prob, *_rest, gvar, _ = _build(pr, "mixed_gamma", None, solver, LYAP_MAX, None)
+    _solve_or_name(prob, solver, "H-infinity optimum for the mixed bound", pr, "hinf", None)
+    fixed_hinf_s = DEFAULT_MIXED_HINF_FACTOR * float(gvar.value)
+    pr.cons = replace(pr.cons, max_hinf=fixed_hinf_s * pr.main_f)
+    return fixed_hinf_s
+
+
+def _optimum_and_certificate(pr: _Problem, method: str, solver: str, backoff: float, fixed_hinf_s: float | None,
+                             ) -> tuple[float, float, Any, str, bool]:
+    """The LMI optimum, then a certificate at the backed-off bound (relaxed further if the solver cannot
+    reach "optimal" there): (optimum, bound, certificate variables, solver status, Lyapunov bound active),
+    in scaled units."""
+    lyap_bound = LYAP_MAX
+    prob, v, obj, _ = _build(pr, method, None, solver, lyap_bound, fixed_hinf_s)
+    try:
+        lmi.solve(prob, solver, f"{method} optimum")
+    except InfeasibleError:
+        # the bound on the Lyapunov matrix may be what is infeasible (non-homogeneous
+        # LMIs with aggressive regions need a large X): retry before refusing
+        lyap_bound = LYAP_MAX_RETRY
         prob, v, obj, _ = _build(pr, method, None, solver, lyap_bound, fixed_hinf_s)
+        _solve_or_name(prob, solver, f"{method} optimum", pr, method, fixed_hinf_s)
+    opt_s = float(obj.value)
+    lyap_top = float(np.max(np.linalg.eigvalsh(_sym(np.asarray(lmi.sym(v.lyap()).value)))))
+    # with the Lyapunov bound active the optimum is that of a restricted problem, not a
+    # lower bound on what a controller can achieve
+    lyap_active = lyap_top > 0.5 * lyap_bound
+    lyap_max2 = min(max(10.0 * lyap_top, 10.0), lyap_bound)
+    status = ""
+    for attempt in range(3):
+        # a relaxed objective gives room for a strictly feasible, well-conditioned
+        # certificate; when the solver cannot reach "optimal" there, relax further
+        b_try = backoff * 4.0**attempt
+        bound_s = _backoff_value(method, opt_s, b_try)
+        prob2, v2, obj2, tvar = _build(pr, method, bound_s, solver, lyap_max2, fixed_hinf_s)
         try:
-            lmi.solve(prob, solver, f"{method} optimum")
-        except InfeasibleError:
-            # the bound on the Lyapunov matrix may be what is infeasible (non-homogeneous
-            # LMIs with aggressive regions need a large X): retry before refusing
-            lyap_bound = LYAP_MAX_RETRY
-            prob, v, obj, _ = _build(pr, method, None, solver, lyap_bound, fixed_hinf_s)
-            _solve_or_name(prob, solver, f"{method} optimum", pr, method, fixed_hinf_s)
-        opt_s = float(obj.value)
-        lyap_top = float(np.max(np.linalg.eigvalsh(_sym(np.asarray(lmi.sym(v.lyap()).value)))))
-        # with the Lyapunov bound active the optimum is that of a restricted problem, not a
-        # lower bound on what a controller can achieve
-        lyap_active = lyap_top > 0.5 * lyap_bound
-        lyap_max2 = min(max(10.0 * lyap_top, 10.0), lyap_bound)
-        status = ""
-        for attempt in range(3):
-            # a relaxed objective gives room for a strictly feasible, well-conditioned
-            # certificate; when the solver cannot reach "optimal" there, relax further
-            b_try = backoff * 4.0**attempt
-            bound_s = _backoff_value(method, opt_s, b_try)
-            prob2, v2, obj2, tvar = _build(pr, method, bound_s, solver, lyap_max2, fixed_hinf_s)
-            try:
-                status = lmi.solve(prob2, solver, f"{method} certificate (back-off) solve")
-            except NotConvergedError:
-                if attempt == 2:
-                    raise
-                continue
-            break
-        if tvar.value is None or float(tvar.value) <= 0:
-            raise NotConvergedError(f"{method}: no strictly feasible certificate at the backed-off bound", field="solver")
-        timings["lmi"] = time.perf_counter() - t1
-        # reconstruct and map back
-        t2 = time.perf_counter()
-        optimum = _to_original(pr, method, opt_s)
-        bound = _to_original(pr, method, bound_s)
-        if output_feedback:
-            assert isinstance(v2, lmi.OutputFeedbackVars)
-            Ak, Bk, Ck, Dk = S.controller_back(*v2.controller())
-            if np.any(plant.D22 != 0):
-                Ak, Bk, Ck, Dk = _undo_d22(Ak, Bk, Ck, Dk, plant.D22)
-            ctrl = Controller(Ak, Bk, Ck, Dk)
-            K_y = None
-        else:
-            assert isinstance(v2, lmi.StateFeedbackVars)
-            K_y = S.state_gain_back(v2.gain()) @ np.linalg.inv(plant.C2)
-            ctrl = Controller.static(K_y)
-    checks, poles, metrics, achieved = _verify(plant, ctrl, method, cons, bound, optimum, K_y, S, lyap_active)
-    timings["verify"] = time.perf_counter() - t2
-    timings["total"] = time.perf_counter() - t0
-    bad = [c for c in checks if not c.ok]
-    reason = "; ".join(f"{c.name}: {c.note}" for c in bad)
-    result = SynthesisResult(
-        method=method, structure="output_feedback" if output_feedback else "state_feedback",
-        controller=ctrl, K=K_y, u_names=plant.u_names, y_names=plant.y_names,
-        optimum=optimum, bound=bound, achieved=achieved, verified=not bad, reason=reason,
-        solver=solver, solver_status=status, checks=tuple(checks), closed_loop_poles=poles,
-        metrics=metrics, constraints=cons, scaling=S.kind, timings_s=timings, extra=extra,
-    )
-    if bad and raise_unverified:
-        raise VerificationError(f"the {method} design failed verification: {reason}", field="method")
-    return result
+            status = lmi.solve(prob2, solver, f"{method} certificate (back-off) solve")
+        except NotConvergedError:
+            if attempt == 2:
+                raise
+            continue
+        break
+    if tvar.value is None or float(tvar.value) <= 0:
+        raise NotConvergedError(f"{method}: no strictly feasible certificate at the backed-off bound", field="solver")
+    return opt_s, bound_s, v2, status, lyap_active
+
+
+def _controller_of(plant: GeneralizedPlant, S: Scaling, v2: Any, output_feedback: bool,
+                   ) -> tuple[Controller, FloatArray | None]:
+    """The controller of the certificate's variables in the plant's units (and K on y for state feedback)."""
+    if output_feedback:
+        assert isinstance(v2, lmi.OutputFeedbackVars)
+        Ak, Bk, Ck, Dk = S.controller_back(*v2.controller())
+        if np.any(plant.D22 != 0):
+            Ak, Bk, Ck, Dk = _undo_d22(Ak, Bk, Ck, Dk, plant.D22)
+        return Controller(Ak, Bk, Ck, Dk), None
+    assert isinstance(v2, lmi.StateFeedbackVars)
+    K_y = S.state_gain_back(v2.gain()) @ np.linalg.inv(plant.C2)
+    return Controller.static(K_y), K_y
 
 
 def _bmax_state_feedback(

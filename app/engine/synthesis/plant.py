@@ -385,54 +385,11 @@ def from_model(
     for key in weights:
         if key not in WEIGHT_NAMES:
             raise UnknownRoleError(f"unknown weight {key!r}; the weights are {list(WEIGHT_NAMES)}", field=f"weights.{key}")
-
-    def in_idx(names: list[str], role: str) -> list[int]:
-        out = []
-        for nm in names:
-            if nm not in sys.inputs:
-                raise UnknownChannelError(f"{role} input {nm!r} is not in the model; it has {list(sys.inputs)}", field=f"roles.{role}")
-            out.append(sys.inputs.index(nm))
-        return out
-
-    def out_idx(names: list[str], role: str) -> list[int]:
-        out = []
-        for nm in names:
-            if nm not in sys.outputs:
-                raise UnknownChannelError(f"{role} output {nm!r} is not in the model; it has {list(sys.outputs)}", field=f"roles.{role}")
-            out.append(sys.outputs.index(nm))
-        return out
-
-    u_names = _as_list(roles.get("control", "u"), "roles.control")
-    w_names = _as_list(roles.get("disturbance", "w"), "roles.disturbance")
-    pw = weights.get("performance")
-    default_perf = list(pw.keys()) if isinstance(pw, Mapping) and pw else ["y_t"]
-    p_names = _as_list(roles.get("performance", default_perf), "roles.performance")
-    m_names = _as_list(roles.get("measured", list(sys.outputs)), "roles.measured")
-    iu, iw = in_idx(u_names, "control"), in_idx(w_names, "disturbance")
-    if set(iu) & set(iw):
-        raise InvalidParameterError("an input cannot be both control and disturbance", field="roles.disturbance")
-    ip, im = out_idx(p_names, "performance"), out_idx(m_names, "measured")
-    cut_out = roles.get("cutting_output", p_names[0])
-    cut_in = roles.get("cutting_input", w_names[0])
-    if not isinstance(cut_out, str):
-        raise InvalidParameterError("cutting_output must be one output name", field="roles.cutting_output")
-    if not isinstance(cut_in, str):
-        raise InvalidParameterError("cutting_input must be one input name", field="roles.cutting_input")
-    ic_out = out_idx([cut_out], "cutting_output")[0]
-    if cut_in not in w_names:
-        raise UnknownChannelError(
-            f"cutting_input {cut_in!r} must be one of the disturbance inputs {w_names}", field="roles.cutting_input"
-        )
-
-    # performance weights
-    wp = np.ones(len(p_names))
-    if isinstance(pw, Mapping):
-        for k, v in pw.items():
-            if k not in p_names:
-                raise UnknownChannelError(f"weight for {k!r}, which is not a performance output {p_names}", field="weights.performance")
-            wp[p_names.index(k)] = _positive(v, "weights.performance")
-    elif pw is not None:
-        wp[:] = _positive(pw, "weights.performance")
+    r = _Roles.of(sys, roles, weights.get("performance"))
+    u_names, w_names, p_names, m_names = r.u_names, r.w_names, r.p_names, r.m_names
+    iu, iw, ip, im, ic_out = r.iu, r.iw, r.ip, r.im, r.ic_out
+    cut_in = r.cut_in
+    wp = _performance_weights(weights.get("performance"), p_names)
 
     A = np.array(sys.A)
     B, C, D = np.array(sys.B), np.array(sys.C), np.array(sys.D)
@@ -465,6 +422,73 @@ def from_model(
         plant.A, plant.B1, plant.B2, plant.C1, plant.C2, plant.D11, plant.D12, plant.D21, plant.D22,
         plant.w_names, plant.u_names, plant.z_names, plant.y_names, cutting, dict(sys.units),
     )
+
+
+@dataclass(frozen=True)
+class _Roles:
+    """The channels of a model by role: names and indices (control u, disturbance w,
+    performance, measured, and the cutting channel's output and input)."""
+
+    u_names: list[str]
+    w_names: list[str]
+    p_names: list[str]
+    m_names: list[str]
+    iu: list[int]
+    iw: list[int]
+    ip: list[int]
+    im: list[int]
+    ic_out: int
+    cut_in: str
+
+    @classmethod
+    def of(cls, sys: StateSpace, roles: Mapping[str, Any], pw: Any) -> _Roles:
+        """Resolve ``roles`` on ``sys`` (defaults: u, w, the weighted or y_t performance, every output)."""
+
+        def index(names: list[str], role: str, available: Sequence[str], side: str) -> list[int]:
+            out = []
+            for nm in names:
+                if nm not in available:
+                    raise UnknownChannelError(f"{role} {side} {nm!r} is not in the model; it has {list(available)}",
+                                              field=f"roles.{role}")
+                out.append(list(available).index(nm))
+            return out
+
+        u_names = _as_list(roles.get("control", "u"), "roles.control")
+        w_names = _as_list(roles.get("disturbance", "w"), "roles.disturbance")
+        default_perf = list(pw.keys()) if isinstance(pw, Mapping) and pw else ["y_t"]
+        p_names = _as_list(roles.get("performance", default_perf), "roles.performance")
+        m_names = _as_list(roles.get("measured", list(sys.outputs)), "roles.measured")
+        iu, iw = index(u_names, "control", sys.inputs, "input"), index(w_names, "disturbance", sys.inputs, "input")
+        if set(iu) & set(iw):
+            raise InvalidParameterError("an input cannot be both control and disturbance", field="roles.disturbance")
+        ip = index(p_names, "performance", sys.outputs, "output")
+        im = index(m_names, "measured", sys.outputs, "output")
+        cut_out = roles.get("cutting_output", p_names[0])
+        cut_in = roles.get("cutting_input", w_names[0])
+        if not isinstance(cut_out, str):
+            raise InvalidParameterError("cutting_output must be one output name", field="roles.cutting_output")
+        if not isinstance(cut_in, str):
+            raise InvalidParameterError("cutting_input must be one input name", field="roles.cutting_input")
+        ic_out = index([cut_out], "cutting_output", sys.outputs, "output")[0]
+        if cut_in not in w_names:
+            raise UnknownChannelError(
+                f"cutting_input {cut_in!r} must be one of the disturbance inputs {w_names}", field="roles.cutting_input"
+            )
+        return cls(u_names, w_names, p_names, m_names, iu, iw, ip, im, ic_out, cut_in)
+
+
+def _performance_weights(pw: Any, p_names: list[str]) -> FloatArray:
+    """W_p per performance output: 1, one number for all, or ``{name: weight}``."""
+    wp = np.ones(len(p_names))
+    if isinstance(pw, Mapping):
+        for k, v in pw.items():
+            if k not in p_names:
+                raise UnknownChannelError(f"weight for {k!r}, which is not a performance output {p_names}",
+                                          field="weights.performance")
+            wp[p_names.index(k)] = _positive(v, "weights.performance")
+    elif pw is not None:
+        wp[:] = _positive(pw, "weights.performance")
+    return wp
 
 
 def _positive(v: Any, field: str) -> float:
