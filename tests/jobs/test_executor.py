@@ -103,6 +103,9 @@ def test_cluster_result_is_bit_identical_and_survives_a_dead_worker(cluster):
         got = run_work(w, remote, on_progress=progress)
         assert killed and killed[0] < w.size
         workers[0].wait(timeout=10)
+        deadline = time.monotonic() + 30  # the scheduler notices the closed connection
+        while remote.describe()["workers"] != 1 and time.monotonic() < deadline:
+            time.sleep(0.2)
         assert remote.describe()["workers"] == 1  # finished on the other one
     finally:
         remote.close()
