@@ -53,6 +53,8 @@ def test_uff58_upload_converts_accelerance_and_maps_channels(client: TestClient)
     want = frequency_response(SYS, np.array(got["omega_rad_s"]), outputs=["y_t"], inputs=["w"])[0, 0]
     np.testing.assert_allclose(np.array(ch["real"]) + 1j * np.array(ch["imag"]), want, rtol=1e-12)
     np.testing.assert_allclose(ch["coherence"], 0.97)
+    assert got["meta"]["source_file"] == {"format": "uff58", "filename": "test.unv", "quantity": None,
+                                          "channel_map": {"12:+1": "w", "2:+1": "y_t"}}
     # out again as UFF 58: the same receptance, read back by pyuff
     r = client.get(f"/api/v1/measurements/{body['id']}/export", params={"format": "uff58"})
     assert r.status_code == 200 and "attachment" in r.headers["content-disposition"]

@@ -27,6 +27,7 @@ from app.domains.measurements.schemas import (
 from app.domains.rigs.repository import RIGS
 from app.engine.core import fdata
 from app.engine.core.fdata import FrequencyData
+from app.engine.io.detect import detect_format
 
 #: ``get_row(session, measurement_id, field="id")``: the stored measurement (with its sets); 404
 #: naming ``field`` if unknown.
@@ -120,9 +121,14 @@ def create_from_csv(
 ) -> Measurement:
     """Store an uploaded file: long or wide CSV, UFF 58 or .mat, detected by content (``fdata.read_measurement``)."""
     data = text.encode("utf-8") if isinstance(text, str) else text
-    sets = fdata.read_measurement(data, filename, {**(options or {}), "units": units})
+    opts = {**(options or {}), "units": units}
+    sets = fdata.read_measurement(data, filename, opts)
     check_limits(sets, settings)
-    return store_measurement(session, sets, name, description=description, rig_id=rig_id)
+    # what was read and converted, so a stored receptance says where it came from
+    source = {"format": opts.get("format") or detect_format(data, filename), "filename": filename,
+              "quantity": opts.get("quantity"), "channel_map": opts.get("channel_map")}
+    return store_measurement(session, sets, name, description=description, rig_id=rig_id,
+                             meta={"source_file": source})
 
 
 def summary(row: Measurement) -> MeasurementSummary:
