@@ -242,3 +242,35 @@ def test_existing_long_endpoints_run_as_jobs(client: TestClient, row_counts) -> 
     assert r.status_code == 404 and row_counts() == before
     r = client.post("/api/v1/models/999/diagnose", json={"measurement_id": mid, "run_as_job": True})
     assert r.status_code == 404 and row_counts() == before
+
+
+@pytest.fixture(scope="module")
+def dask_url(tmp_path_factory: pytest.TempPathFactory):
+    from app.jobs.executor import close_shared
+    from tests.jobs.cluster import dask_cluster
+
+    with dask_cluster(tmp_path_factory.mktemp("dask-api")) as (url, _workers):
+        yield url
+        close_shared()  # the servers' clients of this cluster, before it stops
+
+
+def test_the_same_job_on_a_dask_cluster_by_one_setting(make_client, dask_url) -> None:
+    """HILSTAB_DASK_SCHEDULER sends the chunks to a real scheduler with two workers; the
+    answer equals the in-process server's bit for bit (the same analysis is reused)."""
+    local = make_client()
+    rig_id = rig(local)
+    job = wait(local, local.post("/api/v1/jobs", json=robust(rig_id, samples=40)).json()["id"])
+    assert job["status"] == "done"
+    with local.app.state.sessionmaker.begin() as s:  # forget the stored answer: recompute on the cluster
+        s.query(Job).delete()
+        from app.db.tables import AnalysisResult
+
+        s.query(AnalysisResult).delete()
+    remote = make_client(DASK_SCHEDULER=dask_url)
+    job2 = wait(remote, remote.post("/api/v1/jobs", json=robust(rig_id, samples=40)).json()["id"])
+    assert job2["status"] == "done", job2
+    from app.jobs.executor import shared_executor
+
+    assert shared_executor(dask_url).describe()["workers"] == 2
+    strip = {"samples_csv_url": None}
+    assert {**job2["result"], **strip} == {**job["result"], **strip}

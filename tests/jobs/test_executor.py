@@ -5,12 +5,9 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
@@ -20,8 +17,8 @@ from app.jobs.executor import Executor, JobCancelled
 from app.jobs.kinds import RobustWork, robust_work, run_chunk
 from app.jobs.runner import chunks, run_work
 from tests.helpers import small_rig_doc
+from tests.jobs.cluster import dask_cluster
 
-DASK = Path(sys.executable).with_name("dask")
 PARAMS = {"parameters": {"materials.steel.E_Pa": {"dist": "normal", "mean": 2.1e11, "std": 6e9},
                          "actuators[0].kd_Ns_per_m": {"dist": "uniform", "low": 20.0, "high": 40.0}},
           "seed": 5}
@@ -32,54 +29,11 @@ def work(samples: int, chunk: int = 10) -> RobustWork:
     return RobustWork(w.problem, chunk=chunk)
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
     """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (stopped afterwards)."""
-    port = free_port()
-    url = f"tcp://127.0.0.1:{port}"
-    logs = tmp_path_factory.mktemp("dask")
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    procs: list[subprocess.Popen[bytes]] = []
-
-    def start(args: list[str], name: str) -> subprocess.Popen[bytes]:
-        out = open(logs / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
-        p = subprocess.Popen([str(DASK), *args], stdout=out, stderr=subprocess.STDOUT, env=env,
-                             start_new_session=True, cwd=str(logs))
-        procs.append(p)
-        return p
-
-    start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], "scheduler")
-    workers = [start(["worker", url, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1",
-                      "--name", f"w{i}"], f"worker{i}") for i in range(2)]
-    try:
-        ex = Executor(url)
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                ex.client.wait_for_workers(2, timeout=5)
-                break
-            except Exception:
-                if time.monotonic() > deadline:
-                    raise
-                ex.close()
-                ex = Executor(url)
-        ex.close()
-        yield url, workers
-    finally:
-        for p in reversed(procs):  # workers first (no state to keep), then the scheduler
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGKILL if p in workers else signal.SIGTERM)
-            try:
-                p.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=10)
+    with dask_cluster(tmp_path_factory.mktemp("dask")) as c:
+        yield c
 
 
 def test_cluster_result_is_bit_identical_and_survives_a_dead_worker(cluster):
