@@ -5,7 +5,7 @@ Each kind is a small picklable *work* object: ``size`` items split into chunks,
 worker) and ``finish(chunk_results)`` (on the caller). Building a work object validates
 everything a user sends (errors name the request field, ``params.``-relative), so a bad
 job is refused before anything is stored or submitted. Neither the service nor the CLI
-knows more about a kind than :func:`build_work`.
+knows more about a kind than :func:`robust_work`, :func:`milling_work` and :func:`sweep_work`.
 """
 
 from __future__ import annotations
@@ -37,11 +37,14 @@ from app.engine.stability.semidiscretisation import (
     milling_plant,
     spectral_radius,
     speed_grid,
+    steps_for,
     zero_order_start,
 )
 from app.engine.structure.rig import SI_UNITS, RigDescription
 
-#: The kinds :func:`build_work` knows (the service adds the wrappers of existing endpoints).
+#: Largest monodromy matrix a milling chart forms (its eigenvalues cost O(dim^3) per speed and depth).
+MAX_MONODROMY_DIM = 1200
+#: The kinds built here (the service adds the wrappers of existing endpoints).
 KINDS = ("robust_bmax", "milling_chart", "sweep")
 
 
@@ -94,9 +97,9 @@ class MillingWork:
         return int(self.speeds.size)
 
     def run_chunk(self, start: int, stop: int) -> dict[str, Any]:
-        from threadpoolctl import threadpool_limits
+        from app.engine.core.threads import blas_threads
 
-        with threadpool_limits(limits=1):
+        with blas_threads():
             lim = depth_limits(self.plant, self.setup, self.speeds[start:stop], self.depth_rtol,
                                self.start[start:stop], self.steps)
             rho = None if self.grid_depths is None else spectral_radius(
@@ -220,10 +223,18 @@ def milling_work(sys: StateSpace, params: Mapping[str, Any]) -> MillingWork:
     if not 1e-4 <= rtol <= 0.2:
         raise InvalidParameterError("depth_rtol must be in [1e-4, 0.2]", field="params.depth_rtol")
     plant = milling_plant(sys, x, y)
+    steps = params.get("steps")
+    tau = 60.0 / (setup.teeth * speeds)
+    m_max = int(steps) if steps is not None else int(np.max(steps_for(plant, tau)))
+    dim = plant.n + m_max * plant.p
+    if dim > MAX_MONODROMY_DIM:
+        raise InvalidParameterError(
+            f"the monodromy matrix would have {dim} rows ({plant.n} states + {m_max} steps x {plant.p} outputs); "
+            f"at most {MAX_MONODROMY_DIM}: reduce the model to its modes in the cutting band "
+            "(POST /api/v1/models/{id}/reduce), raise the lowest speed or give fewer steps", field="params.model_id")
     start, asym = zero_order_start(sys, setup, x, y, speeds)
     if start is None:
         start = np.ones(speeds.size)
-    steps = params.get("steps")
     grid = params.get("grid_depths")
     if grid is not None:
         grid = np.asarray(grid, dtype=float)

@@ -29,10 +29,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from app.engine.core.errors import InvalidParameterError, UnstableModelError
 from app.engine.core.statespace import ComplexArray, FloatArray
+from app.engine.core.threads import blas_threads
 from app.engine.stability.bmax import force_per_length_unit, omega_grid
 from app.engine.stability.lobes import lobes_from_mu
 from app.engine.stability.pdopt import _b_max_fast, _KdChannel, _verify_b, pd_optimum
@@ -190,7 +190,7 @@ def kd_sweep(
     if not 10 <= lobe_points <= 2000:
         raise InvalidParameterError("lobe_points must be between 10 and 2000", field="lobe_points")
     opt = pd_optimum(rig, kd_min, kd_max, 41, output, input)
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_threads():
         return _sweep(rig, opt, points, output, input, radius_rad_s, frf_points, lobe_points)
 
 

@@ -496,10 +496,10 @@ class RobustProblem:
 
     def run_chunk(self, start: int, stop: int) -> list[SampleResult]:
         """Evaluate samples ``start..stop-1`` (a Dask task: pure, single BLAS thread)."""
-        from threadpoolctl import threadpool_limits
+        from app.engine.core.threads import blas_threads
 
         vals = self.values(start, stop)
-        with threadpool_limits(limits=1):
+        with blas_threads():
             return [self.sampler.evaluate(row) for row in vals]
 
 
@@ -574,9 +574,9 @@ def samples_table(problem: RobustProblem, results: Sequence[SampleResult]) -> di
 
 def nominal_b_max(sampler: RigSampler) -> SampleResult:
     """b_max of the nominal rig by the fast path (the study's reference value)."""
-    from threadpoolctl import threadpool_limits
+    from app.engine.core.threads import blas_threads
 
-    with threadpool_limits(limits=1):
+    with blas_threads():
         return sampler.evaluate(sampler.nominal_values())
 
 
@@ -615,10 +615,10 @@ class SweepProblem:
         return [self.axes[k][int(i)] for k, i in enumerate(idx)]
 
     def run_chunk(self, start: int, stop: int) -> list[SampleResult]:
-        from threadpoolctl import threadpool_limits
+        from app.engine.core.threads import blas_threads
 
         out = []
-        with threadpool_limits(limits=1):
+        with blas_threads():
             for flat in range(start, stop):
                 vals = self.point(flat)
                 if self.quantity == "b_max":

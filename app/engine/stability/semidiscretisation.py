@@ -56,10 +56,10 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from threadpoolctl import threadpool_limits
 
 from app.engine.core.errors import InvalidParameterError, NotConvergedError
 from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
+from app.engine.core.threads import blas_threads
 from app.engine.stability.bmax import check_stable
 from app.engine.stability.milling import MillingSetup, milling_lobes
 
@@ -361,7 +361,7 @@ def depth_limits(
     a0 = np.broadcast_to(np.asarray(1.0 if start_depth is None else start_depth, dtype=float), speeds.shape)
     if np.any(~np.isfinite(a0)) or np.any(a0 <= 0):
         raise InvalidParameterError("start depths must be finite and > 0", field="start_depth")
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_threads():
         return _depth_limits(plant, setup, speeds, tau, ms, a0, depth_rtol, factor)
 
 
@@ -464,7 +464,7 @@ def spectral_radius(plant: MillingPlant, setup: MillingSetup, speeds_rpm: npt.Ar
     tau = 60.0 / (setup.teeth * speeds)
     ms = np.full(speeds.size, int(steps)) if steps else steps_for(plant, tau, steps_per_vibration, min_steps)
     out = np.empty((speeds.size, dep.size))
-    with threadpool_limits(limits=1, user_api="blas"):
+    with blas_threads():
         _fill_radii(out, plant, setup, tau, ms, dep)
     return out
 

@@ -42,3 +42,13 @@ def test_zero_or_none_changes_nothing_and_a_negative_limit_is_refused() -> None:
     with pytest.raises(ValueError):
         limit_blas_threads(-1)
 
+
+
+def test_threadpoolctl_is_called_in_one_place_only() -> None:
+    """The policy lives in app.engine.core.threads; nothing else sets thread limits itself."""
+    from pathlib import Path
+
+    app_dir = Path(__file__).resolve().parents[3] / "app"
+    others = [str(p.relative_to(app_dir)) for p in sorted(app_dir.rglob("*.py"))
+              if "threadpool_limits" in p.read_text(encoding="utf-8") and p.name != "threads.py"]
+    assert others == []
