@@ -35,6 +35,7 @@ from app.engine.stability.semidiscretisation import (
     MillingPlant,
     depth_limits,
     milling_plant,
+    monodromy_dimension,
     spectral_radius,
     speed_grid,
     steps_for,
@@ -226,10 +227,11 @@ def milling_work(sys: StateSpace, params: Mapping[str, Any]) -> MillingWork:
     steps = params.get("steps")
     tau = 60.0 / (setup.teeth * speeds)
     m_max = int(steps) if steps is not None else int(np.max(steps_for(plant, tau)))
-    dim = plant.n + m_max * plant.p
+    dim = monodromy_dimension(plant, setup, m_max)
     if dim > MAX_MONODROMY_DIM:
         raise InvalidParameterError(
-            f"the monodromy matrix would have {dim} rows ({plant.n} states + {m_max} steps x {plant.p} outputs); "
+            f"the monodromy matrix would have {dim} rows ({plant.n} states and the delayed outputs of "
+            f"{m_max} steps per period); "
             f"at most {MAX_MONODROMY_DIM}: reduce the model to its modes in the cutting band "
             "(POST /api/v1/models/{id}/reduce), raise the lowest speed or give fewer steps", field="params.model_id")
     start, asym = zero_order_start(sys, setup, x, y, speeds)

@@ -212,6 +212,15 @@ def expm_batch(M: FloatArray) -> FloatArray:
     return R.reshape(shape)
 
 
+def monodromy_dimension(plant: MillingPlant, setup: MillingSetup, steps: int) -> int:
+    """Rows of the (reduced) monodromy matrix with ``steps`` per period: n + p x delayed outputs used."""
+    W = step_force_matrices(setup, steps, plant.directions)
+    scale = np.max(np.abs(W), axis=(1, 2))
+    cut = np.flatnonzero(scale > 1e-14 * max(float(np.max(scale, initial=0.0)), 1e-300))
+    used = {int(i) - steps for i in cut} | {int(i) - steps + 1 for i in cut}
+    return plant.n + plant.p * len(used - {0})
+
+
 class _Batch:
     """Monodromy matrices of a set of speeds sharing m, at per-speed depths."""
 
@@ -600,6 +609,6 @@ def milling_chart(
                         lim.critical_multiplier, float(depth_rtol), asymptote, grid)
 
 
-__all__ = ["DepthLimits", "expm_batch", "MillingChart", "MillingPlant", "boundary_kind", "depth_limits", "milling_chart",
+__all__ = ["DepthLimits", "expm_batch", "monodromy_dimension", "MillingChart", "MillingPlant", "boundary_kind", "depth_limits", "milling_chart",
            "milling_plant", "spectral_radius", "speed_grid", "step_force_matrices", "steps_for",
            "zero_order_start"]
