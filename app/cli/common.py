@@ -74,6 +74,11 @@ def load_model_file(path: str) -> StateSpace:
     return StateSpace.from_dict({k: data[k] for k in MODEL_KEYS if k in data})
 
 
+#: Keys of a stored measurement's GET answer that are not data.
+_MEASUREMENT_SUMMARY_KEYS = ("name", "description", "rig_id", "meta", "id", "outputs", "inputs", "points",
+                             "omega_min_rad_s", "omega_max_rad_s", "n_levels", "excitation_levels", "created_at")
+
+
 def load_measurement_file(
     path: str, units: Mapping[str, str] | None = None, args: argparse.Namespace | None = None,
 ) -> list[FrequencyData]:
@@ -91,7 +96,11 @@ def load_measurement_file(
         data = read_json(path)
         if not isinstance(data, Mapping):
             raise CliError(f"{path}: a measurement JSON file holds an object with omega_rad_s and channels")
-        body = {k: v for k, v in data.items() if k not in ("name", "description", "rig_id", "meta", "id")}
+        # the upload body, or the answer of GET /api/v1/measurements/{id} (its summary keys dropped,
+        # and its "levels": null when there is one level)
+        body = {k: v for k, v in data.items() if k not in _MEASUREMENT_SUMMARY_KEYS}
+        if body.get("levels") is None:
+            body.pop("levels", None)
         if units is not None:
             body["units"] = dict(units)
         return from_dict(body)

@@ -1,9 +1,14 @@
-"""``hilstab diagnose MODEL.json MEAS.csv``: the diagnosis of issue 6 on files.
+"""``hilstab diagnose (MODEL.json | --rig RIG.json | --preset NAME) MEAS.csv``: the diagnosis on files.
 
 The same engine call as ``POST /api/v1/models/{id}/diagnose``; ``--json`` prints the
 same report, with the augmented model inline under ``"augmented_model"`` (null when
-nothing was added) instead of an id. Exit 0 whatever the verdict (a diagnosis that
-finds nothing is a result, not a failure); 2 for bad usage or bad input.
+nothing was added) instead of an id. With a rig (``--rig`` or ``--preset``) the model
+is the rig's FE build and ``parameter_error`` may move its parameters
+(``--rig-parameters``), as for a stored model built from a stored rig. The units of the
+measurement (``--units``) are checked against the model's first: a pure units factor
+gives the verdict "units mismatch" and the fix, never an effect (issue 13). Exit 0
+whatever the verdict (a diagnosis that finds nothing is a result, not a failure); 2 for
+bad usage or bad input.
 """
 
 from __future__ import annotations
@@ -15,25 +20,40 @@ from typing import Any
 from app.cli import figures
 from app.cli.common import (
     EXIT_OK,
+    CliError,
     add_json_flag,
     add_measurement_options,
     emit,
     load_measurement_file,
     load_model_file,
+    load_rig_description,
     table,
 )
+from app.cli.identification import units_option
+from app.engine.core.statespace import StateSpace
 from app.engine.diagnose import ALL_KINDS, diagnose
+from app.engine.structure.rig import RigDescription, build_rig, list_presets
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "diagnose", help="trace a model's misfit to a measurement to named effects",
-        description="Compare MODEL.json with the measurement MEAS.csv (or .json) on their shared channels, test "
-        "the residual against the noise, name the effects the model lacks (delays, lags, gains, modes, "
-        "level dependence), add them and report the error before and after and the new b_max.",
+        description="Compare MODEL.json (or the FE build of a rig: --rig RIG.json or --preset NAME) with the "
+        "measurement MEAS.csv (or .json) on their shared channels, check the units, test the residual against "
+        "the noise, name the effects the model lacks (delays, lags, gains, modes, level dependence, and with a "
+        "rig the physical parameter errors), add them and report the error before and after and the new b_max.",
+        usage="%(prog)s (MODEL.json | --rig RIG.json | --preset NAME) MEAS.csv [options]",
     )
-    p.add_argument("model", metavar="MODEL.json", help="model file ('-' for stdin)")
-    p.add_argument("measurement", metavar="MEAS.csv", help="measurement: long CSV or the JSON upload body")
+    p.add_argument("files", nargs="+", metavar="FILE",
+                   help="MODEL.json MEAS.csv, or only MEAS.csv with --rig/--preset ('-' for stdin: one of them)")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--rig", metavar="RIG.json", help="diagnose the FE build of this rig description")
+    src.add_argument("--preset", help=f"diagnose the FE build of a shipped rig ({', '.join(x['name'] for x in list_presets())})")
+    p.add_argument("--rig-parameters", nargs="+", metavar="PATH",
+                   help="with a rig: JSON paths parameter_error may move, e.g. actuators[0].ks_N_per_m "
+                   "(default: the materials' E_Pa and the actuators' ks, kp, kd)")
+    p.add_argument("--units", type=units_option, help="units of the measurement file's numbers, JSON, e.g. "
+                   '{"length": "mm"} (default: the units in a JSON file, else m and N)')
     p.add_argument("--effects", nargs="+", choices=ALL_KINDS, metavar="KIND",
                    help=f"effect kinds to consider (all by default): {', '.join(ALL_KINDS)}")
     p.add_argument("--max-effects", type=int, help="most effects to accept (default 4)")
@@ -45,17 +65,37 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=cmd_diagnose)
 
 
+def _sources(args: argparse.Namespace) -> tuple[StateSpace, RigDescription | None]:
+    """Sort the positional files into MODEL.json and MEAS.csv; the model (a rig's build with a rig)."""
+    with_rig = args.rig is not None or args.preset is not None
+    want = 1 if with_rig else 2
+    if len(args.files) != want:
+        raise CliError("give MODEL.json MEAS.csv, or MEAS.csv with --rig RIG.json / --preset NAME"
+                       f" (got {len(args.files)} file(s))")
+    if args.rig_parameters and not with_rig:
+        raise CliError("--rig-parameters needs a rig (--rig RIG.json or --preset NAME)")
+    args.model, args.measurement = (None, args.files[0]) if with_rig else (args.files[0], args.files[1])
+    if not with_rig:
+        return load_model_file(args.model), None
+    rig_args = argparse.Namespace(rig=args.rig, preset=args.preset)
+    rig = load_rig_description(rig_args)
+    return build_rig(rig).model, rig
+
+
 def diagnose_files(args: argparse.Namespace) -> dict[str, Any]:
-    sys_ = load_model_file(args.model)
-    fds = load_measurement_file(args.measurement, None, args)
+    sys_, rig = _sources(args)
+    args.model_system = sys_
+    fds = load_measurement_file(args.measurement, args.units, args)
     rep = diagnose(sys_, fds, effects=args.effects, max_effects=args.max_effects, n_averages=args.n_averages,
-                   pade_order=args.pade_order)
+                   pade_order=args.pade_order, rig=rig, rig_parameters=args.rig_parameters)
     return rep.to_dict(inline_model=True)
 
 
 def _human(r: Mapping[str, Any]) -> str:
     t = r["residual_test"]
-    lines = [
+    uc = r.get("units_check") or {}
+    head = [str(uc["message"]), f"fix: {uc['fix']}" if uc.get("fix") else ""] if uc and not uc["consistent"] else []
+    lines = [*[h for h in head if h],
         f"noise level (NRMSE) {r['noise_level']:.4g} ({r['noise_source']}); residual: reduced chi-square "
         f"{t['statistic']:.4g} (p = {t['p_value']:.3g}), whiteness p = {t['whiteness_p_value']:.3g}",
         f"error before: NRMSE {r['error_before']['nrmse']:.4g}, {r['error_before']['db_rms']:.3g} dB rms, "
@@ -82,6 +122,6 @@ def cmd_diagnose(args: argparse.Namespace) -> int:
     result = diagnose_files(args)
     emit(result, args.json, _human)
     if args.plot:
-        fds = load_measurement_file(args.measurement, None, args)
-        figures.save(figures.diagnosis_figure(load_model_file(args.model), result, fds), args.plot)
+        fds = load_measurement_file(args.measurement, args.units, args)
+        figures.save(figures.diagnosis_figure(args.model_system, result, fds), args.plot)
     return EXIT_OK

@@ -29,6 +29,7 @@ from app.cli.common import (
 )
 from app.engine.identification.compare import compare
 from app.engine.identification.identify import DEFAULT_MAX_ORDER, identify, pick_level
+from app.engine.identification.units_check import units_check
 
 
 def _order(text: str) -> int | str:
@@ -40,7 +41,8 @@ def _order(text: str) -> int | str:
         raise argparse.ArgumentTypeError(f"--order takes an integer or 'auto', not {text!r}") from None
 
 
-def _units(text: str) -> dict[str, str]:
+def units_option(text: str) -> dict[str, str]:
+    """The ``--units`` JSON of every verb that reads a measurement file."""
     try:
         value = json.loads(text)
     except json.JSONDecodeError:
@@ -56,7 +58,8 @@ def _selection(p: argparse.ArgumentParser) -> None:
     p.add_argument("--omega-min", type=float, metavar="RAD_S", help="lower end of the band, rad/s")
     p.add_argument("--omega-max", type=float, metavar="RAD_S", help="upper end of the band, rad/s")
     p.add_argument("--excitation-level", type=float, help="which excitation level, for a file with several")
-    p.add_argument("--units", type=_units, help='units of the measurement file, JSON, e.g. {"length": "mm"}')
+    p.add_argument("--units", type=units_option, help='units of the measurement file\'s numbers, JSON, e.g. '
+                   '{"length": "mm", "force": "N"} (default m, N; checked against the model where there is one)')
     add_measurement_options(p)
 
 
@@ -84,7 +87,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--criterion", choices=["bic", "aic"], default="bic", help="information criterion for 'auto'")
     p.add_argument("--n-averages", type=float, help="averages behind the coherence column")
     p.add_argument("--name", help="name written into --save (default: file stem + order)")
-    p.add_argument("--save", metavar="MODEL.json", help="write the model as a POST /api/v1/models body")
+    p.add_argument("--save", metavar="MODEL.json", help="write the model as a POST /api/v1/models body (it states the "
+                   "units it was fitted in: the measurement's, see --units)")
+    p.add_argument("--reference", metavar="MODEL.json", help="a model of the same system (an FE build, say) to check "
+                   "the measurement's units against before fitting")
     p.add_argument("--strict", action="store_true", help="exit 1 when the fit report has warnings")
     add_json_flag(p)
     figures.add_plot_flag(p)
@@ -122,7 +128,10 @@ def identify_result(args: argparse.Namespace) -> dict[str, Any]:
     stem = Path(args.measurement).stem if args.measurement != "-" else "measurement"
     name = args.name or f"{stem} identified order {res.order}"
     fit = res.fit_dict()
-    model = {"name": name, **res.model.to_dict(), "meta": {"identification": {"fit": fit}}}
+    if args.reference:
+        fit["units_check"] = units_check(load_model_file(args.reference), [fd]).to_dict()
+    model = {"name": name, **res.model.to_dict(),
+             "meta": {"identification": {"fit": fit, "units": dict(res.model.units)}}}
     return {"model_id": None, "model": model, "fit": fit}
 
 
@@ -136,11 +145,15 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
     def human(r: Mapping[str, Any]) -> str:
         f = r["fit"]
-        lines = [
+        uc = f.get("units_check") or {}
+        lines = [f"{uc['message']}", ""] if uc and not uc["consistent"] else []
+        lines += [
             f"order {f['order']} ({f['state_form']} form), {f['n_params']} parameters, weighting {f['weighting']}, "
             f"{'converged' if f['converged'] else 'NOT converged'} in {f['iterations']} iterations",
             f"NRMSE {f['nrmse']:.4g} (noise level {f['noise_level']:.4g}), fit {f['fit_percent']:.2f} %, "
             f"{f['db_rms']:.3g} dB RMS, {f['phase_rms_deg']:.3g} deg RMS",
+            f"fitted in {(f.get('units') or {}).get('length', 'm')}/{(f.get('units') or {}).get('force', 'N')} "
+            "(the measurement's declared units; --units to change them)",
             "",
             table(["output", "input", "nrmse", "fit_percent", "db_rms", "phase_rms_deg"],
                   [[c["output"], c["input"], c["nrmse"], c["fit_percent"], c["db_rms"], c["phase_rms_deg"]]
@@ -194,8 +207,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
         noise = r["noise_level"]
         head = (f"{len(r['channels'])} channel(s), {band[0]:g}-{band[1]:g} rad/s"
                 + (f", noise level {noise:.4g}" if noise is not None else ""))
-        return "\n".join([head, "", table(["model", "nrmse", "fit_percent", "db_rms", "phase_rms_deg", "n_params"], rows),
-                          "", f"best: {r['best']}"])
+        uc = r.get("units_check") or {}
+        warn = [uc["message"], ""] if uc and not uc["consistent"] else []
+        return "\n".join([*warn, head, "", table(["model", "nrmse", "fit_percent", "db_rms", "phase_rms_deg",
+                                                  "n_params"], rows), "", f"best: {r['best']}"])
 
     emit(result, args.json, human)
     if args.plot:

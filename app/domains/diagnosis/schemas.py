@@ -34,6 +34,28 @@ class DiagnoseRequest(BaseModel):
 Scalar = bool | int | float | str | None
 
 
+class UnitsCheckRead(ResponseModel):
+    """Do the model and the measurement agree in units? Checked before any comparison (issue 13)."""
+
+    consistent: bool = Field(description="False when the data look like the model in other units.")
+    factor: float = Field(description="Measured / model response on every channel: a power of 1000, or 1.")
+    frequency_factor: float = Field(description="True / declared frequency of the measurement axis: 2 pi when "
+                                    "Hz were read as rad/s, 1 / (2 pi) the other way, else 1.")
+    fitted_factor: float | None = Field(description="The least-squares common factor measured / model.")
+    model_units: dict[str, str] = Field(description="The model's declared units.")
+    measurement_units: dict[str, str] = Field(description="The measurement's declared units.")
+    likely_measurement_units: dict[str, str] | None = Field(
+        description='The units the measurement is likely in (changed keys only), e.g. {"length": "mm"}.')
+    likely_model_units: dict[str, str] | None = Field(
+        description="The units the model's matrices are likely in, when no measurement unit explains the factor.")
+    alternatives: list[dict[str, str]] = Field(description="Other unit sets giving the same factor.")
+    nrmse_as_declared: float | None = Field(description="NRMSE of the model as declared.")
+    nrmse_corrected: float | None = Field(description="NRMSE with the units corrected.")
+    message: str = Field(description="The finding in words; starts with 'units mismatch' when inconsistent.")
+    fix: str | None = Field(description="What to change, e.g. --units '{\"length\": \"mm\"}'.")
+    reference: str | None = Field(description="model, or null when there was no model to check against.")
+
+
 class ChannelFitRead(ResponseModel):
     """Fit figures of one (output, input) channel (null where a figure is not finite)."""
 
@@ -171,7 +193,7 @@ class AugmentationRead(ResponseModel):
 class DiagnosisRead(ResponseModel):
     """The diagnosis report (issue 6 contract)."""
 
-    OMIT_WHEN_UNSET = frozenset({"augmentation"})
+    OMIT_WHEN_UNSET = frozenset({"augmentation", "units_check"})
 
     noise_level: float | None = Field(description="NRMSE the noise alone gives: sqrt(sum sigma^2 / sum |G_meas|^2).")
     noise_source: str = Field(description="std, coherence or estimated.")
@@ -190,4 +212,6 @@ class DiagnosisRead(ResponseModel):
     levels: list[float | None] = Field(description="Excitation levels compared.")
     notes: list[str]
     augmentation: AugmentationRead | None = Field(default=None, description="Present when an augmented model was built.")
+    units_check: UnitsCheckRead | None = Field(
+        default=None, description="The units check made before the comparison (absent in reports stored before it).")
     analysis: AnalysisMeta = Field(description="Stored-analysis metadata (id, cached, duration_ms).")

@@ -6,6 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StrictInt
 
+from app.domains.diagnosis.schemas import UnitsCheckRead
 from app.domains.models.schemas import ModelDetail
 from app.domains.responses import ChannelRef, ResponseModel
 from app.domains.validation import MAX_ID, Text
@@ -115,6 +116,11 @@ class FitReport(ResponseModel):
     band_rad_s: list[float] = Field(min_length=2, max_length=2, description="[low, high] of the fitted band, rad/s.")
     criterion: str = Field(description="bic or aic.")
     candidates: list[OrderCandidate] = Field(description="Every order tried with order 'auto' (else empty).")
+    units: dict[str, str] | None = Field(default=None, description="The units the model is fitted in (the "
+                                         "measurement's declared units).")
+    units_check: UnitsCheckRead | None = Field(default=None, description="The units check (issue 13).")
+
+    OMIT_WHEN_UNSET = frozenset({"units", "units_check"})
 
 
 class IdentifyRead(ResponseModel):
@@ -154,6 +160,9 @@ class ModelFit(ResponseModel):
     chi2: float | None = Field(description="sum |e / sigma|^2 (null without a noise estimate).")
     chi2_per_dof: float | None
     noise_nrmse: float | None = Field(description="NRMSE the noise alone would give.")
+    units_check: UnitsCheckRead | None = Field(default=None, description="This model's units check (issue 13).")
+
+    OMIT_WHEN_UNSET = frozenset({"units_check"})
 
 
 class BodeCurve(ResponseModel):
@@ -192,3 +201,7 @@ class CompareRead(ResponseModel):
     best: str = Field(description="Name of the model with the lowest NRMSE.")
     models: list[ModelFit]
     overlay: Overlay
+    units_check: UnitsCheckRead | None = Field(default=None, description="The first model whose units disagree "
+                                               "with the measurement's, else the first model's check (issue 13).")
+
+    OMIT_WHEN_UNSET = frozenset({"units_check"})

@@ -45,6 +45,7 @@ from app.engine.diagnose.residual import (
     white_but_large,
 )
 from app.engine.diagnose.search import ALL_KINDS, DEFAULT_MAX_EFFECTS, PhysicalProposer, search
+from app.engine.identification.units_check import units_check
 
 #: Upper limit on max_effects (each effect is a round of the search).
 MAX_EFFECTS_LIMIT = 8
@@ -71,6 +72,7 @@ class DiagnosisReport:
     notes: list[str] = field(default_factory=list)
     augmented: AugmentedModel | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    units_check: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self, augmented_model_id: Any = None, inline_model: bool = False) -> dict[str, Any]:
         """The report; ``augmented_model_id`` from the service, or the model inline (CLI)."""
@@ -91,6 +93,7 @@ class DiagnosisReport:
             "shared_channels": self.shared_channels,
             "levels": self.levels,
             "notes": list(self.notes),
+            "units_check": dict(self.units_check),
         }
         if self.augmented is not None:
             out["augmentation"] = {
@@ -214,22 +217,25 @@ def _diagnose(
     rig_parameters: Sequence[str] | None,
 ) -> DiagnosisReport:
     sh = build_shared(model, measurements, n_averages)
+    # units first: a pure units factor (mm read as m, Hz read as rad/s) is not a physical effect
+    uc = units_check(model, measurements)
     R0 = sh.Gm - sh.G0
     test0 = residual_test(R0, sh, alpha)
     err0 = error_figures(sh, sh.G0)
     md = modal_data(model, sh) if ("mode_shift" in allowed or "nonlinearity" in allowed) else None
     physical: PhysicalProposer | None = None
-    if rig is not None and "parameter_error" in allowed:
+    if rig is not None and "parameter_error" in allowed and uc.consistent:
         from app.engine.diagnose.physical import proposer
 
         physical = proposer(rig, model, measurements, sh, rig_parameters)
     white0 = white_but_large(test0, sh)
-    if test0.explained or white0:
+    if test0.explained or white0 or not uc.consistent:
         result_effects: list[dict[str, Any]] = []
         accepted = []
         rejected: list[dict[str, Any]] = []
         stop = "the residual is noise" if test0.explained else (
-            "the residual is white (no structure to explain) but larger than the stated noise")
+            "the residual is white (no structure to explain) but larger than the stated noise") if white0 else (
+            "units mismatch: no effect is searched for until the units agree")
         steps = []
         cov: dict[int, Any] = {}
     else:
@@ -266,7 +272,7 @@ def _diagnose(
             "realised": e.kind != "nonlinearity",
         })
     err1 = error_figures(sh, G_final)
-    verdict = _verdict(test0, test1, white0, bool(accepted), sh)
+    verdict = uc.message if not uc.consistent else _verdict(test0, test1, white0, bool(accepted), sh)
     notes = [str(sh.extra["parameter_error_note"])] if "parameter_error_note" in sh.extra else []
     if rig is None and "parameter_error" in allowed and effects_requested_physical(allowed):
         notes.append("parameter_error needs the rig the model was built from; it was not tried")
@@ -285,7 +291,7 @@ def _diagnose(
         residual_test=test0.to_dict(), residual_test_after=test1.to_dict(), error_before=err0,
         effects=result_effects, rejected=rejected, error_after=err1, impact=impact, verdict=verdict,
         stop_reason=stop, shared_channels=[{"output": o, "input": i} for o, i in sh.channels],
-        levels=list(sh.levels), notes=notes, augmented=aug,
+        levels=list(sh.levels), notes=notes, augmented=aug, units_check=uc.to_dict(),
     )
 
 

@@ -42,6 +42,7 @@ from app.engine.identification.fitmetrics import (
 )
 from app.engine.identification.identify import check_magnitudes
 from app.engine.identification.noise import NoiseEstimate, estimate_noise
+from app.engine.identification.units_check import UnitsCheck, units_check
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,8 @@ class ComparisonResult:
     responses: tuple[ComplexArray, ...]
     noise: NoiseEstimate | None
     n_params: tuple[int | None, ...]
+    #: The units check of each model against the measurement (issue 13), empty when not made.
+    units_checks: tuple[UnitsCheck, ...] = ()
 
     def best(self) -> str:
         """Name of the model with the lowest overall NRMSE."""
@@ -92,17 +95,23 @@ class ComparisonResult:
                 "output": o, "input": i, "measured": bode(self.measured[k]),
                 "models": [{"name": n, **bode(r[k])} for n, r in zip(self.names, self.responses, strict=True)],
             })
-        return {
+        checks = [u.to_dict() for u in self.units_checks]
+        bad = [c for c in checks if not c["consistent"]]
+        out = {
             "channels": [{"output": o, "input": i} for o, i in self.channels],
             "band_rad_s": [float(self.omega_rad_s[0]), float(self.omega_rad_s[-1])],
             "noise_level": None if self.noise is None else finite_or_none(self.noise.level),
             "best": self.best(),
             "models": [
-                {"name": n, "n_params": p, **f.to_dict()}
-                for n, p, f in zip(self.names, self.n_params, self.fits, strict=True)
+                {"name": n, "n_params": p, **f.to_dict(), **({"units_check": checks[k]} if checks else {})}
+                for k, (n, p, f) in enumerate(zip(self.names, self.n_params, self.fits, strict=True))
             ],
             "overlay": {"omega_rad_s": self.omega_rad_s.tolist(), "channels": overlay},
         }
+        if checks:
+            # the first model whose units disagree with the measurement's, else the first model's check
+            out["units_check"] = bad[0] if bad else checks[0]
+        return out
 
 
 def compare(
@@ -183,6 +192,7 @@ def compare(
     for f, label in zip(fits, labels, strict=True):
         if not math.isfinite(f.nrmse):
             raise InvalidParameterError(f"the measurement is zero on the compared channels ({label})", field="channels")
+    checks = tuple(units_check(sys, sub) for sys in models)
     return ComparisonResult(
-        labels, sub.channels, sub.omega_rad_s, tuple(fits), sub.response, tuple(responses), noise, counts
+        labels, sub.channels, sub.omega_rad_s, tuple(fits), sub.response, tuple(responses), noise, counts, checks
     )

@@ -184,6 +184,8 @@ class IdentificationResult:
 
     def fit_dict(self) -> dict[str, Any]:
         """The fit report of the API's ``"fit"`` field."""
+        from app.engine.identification.units_check import identified_units_check
+
         fit = self.fit.to_dict()
         return {
             "order": self.order, "nrmse": fit["nrmse"], "fit_percent": fit["fit_percent"],
@@ -198,6 +200,8 @@ class IdentificationResult:
             "state_form": self.state_form, "relative_degree": self.relative_degree,
             "band_rad_s": list(self.band_rad_s), "criterion": self.criterion,
             "candidates": [c.to_dict() for c in self.candidates],
+            # the model is fitted in the measurement's declared units and states them (issue 13)
+            "units": dict(self.model.units), "units_check": identified_units_check(self.model.units),
         }
 
     def to_dict(self) -> dict[str, Any]:
