@@ -298,20 +298,7 @@ def read_uff58(data: bytes, options: ReadOptions | Mapping[str, Any] | None = No
         raise UffRecordError(
             f"the UFF file has no dataset 58 frequency response records (datasets found: {found})", field="file")
     keys = list(frfs)
-    k0, grid, _ = frfs[keys[0]]
-    for chan in keys[1:] + list(cohs):
-        k, w, _ = frfs.get(chan) or cohs[chan]
-        if w.shape != grid.shape or not np.allclose(w, grid, rtol=1e-12, atol=0.0):
-            raise UffRecordError(
-                f"record[{k}] ({chan[0]}/{chan[1]}) is on a different frequency grid ({w.size} points, "
-                f"{w[0] / FREQUENCY_UNITS['Hz']:g} to {w[-1] / FREQUENCY_UNITS['Hz']:g} Hz) from record[{k0}] "
-                f"({grid.size} points, {grid[0] / FREQUENCY_UNITS['Hz']:g} to "
-                f"{grid[-1] / FREQUENCY_UNITS['Hz']:g} Hz); every channel must share one grid",
-                field=f"record[{k}].x")
-    for chan, (k, _, _) in cohs.items():
-        if chan not in frfs:
-            raise UffRecordError(f"record[{k}]: coherence of {chan[0]}/{chan[1]} has no FRF record",
-                                 field=f"record[{k}].rsp_node")
+    grid = _shared_grid(frfs, cohs)
     coherence = None
     if cohs:
         missing = [f"{o}/{i}" for o, i in keys if (o, i) not in cohs]
@@ -329,6 +316,27 @@ def read_uff58(data: bytes, options: ReadOptions | Mapping[str, Any] | None = No
     except EngineError as exc:
         raise UffRecordError(f"the UFF records do not form a measurement: {exc.detail}", field="file") from None
     return [apply_channel_map(fd, opts.channel_map)]
+
+
+def _shared_grid(frfs: dict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]],
+                 cohs: dict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The one frequency grid every FRF and coherence record shares (each coherence with its FRF)."""
+    keys = list(frfs)
+    k0, grid, _ = frfs[keys[0]]
+    for chan in keys[1:] + list(cohs):
+        k, w, _ = frfs.get(chan) or cohs[chan]
+        if w.shape != grid.shape or not np.allclose(w, grid, rtol=1e-12, atol=0.0):
+            raise UffRecordError(
+                f"record[{k}] ({chan[0]}/{chan[1]}) is on a different frequency grid ({w.size} points, "
+                f"{w[0] / FREQUENCY_UNITS['Hz']:g} to {w[-1] / FREQUENCY_UNITS['Hz']:g} Hz) from record[{k0}] "
+                f"({grid.size} points, {grid[0] / FREQUENCY_UNITS['Hz']:g} to "
+                f"{grid[-1] / FREQUENCY_UNITS['Hz']:g} Hz); every channel must share one grid",
+                field=f"record[{k}].x")
+    for chan, (k, _, _) in cohs.items():
+        if chan not in frfs:
+            raise UffRecordError(f"record[{k}]: coherence of {chan[0]}/{chan[1]} has no FRF record",
+                                 field=f"record[{k}].rsp_node")
+    return grid
 
 
 def write_uff58(fd: FrequencyData, *, binary: bool = True) -> bytes:

@@ -65,27 +65,7 @@ def parse_wide_csv(text: str, options: ReadOptions | Mapping[str, Any] | None = 
             f"the wide CSV needs exactly one frequency column, omega_rad_s or f_hz; header has {fcols or 'none'}",
             field="omega_rad_s")
     fcol = fcols[0]
-    channels: dict[tuple[str, str], dict[str, int]] = {}
-    for k, h in enumerate(header):
-        if h == fcol:
-            continue
-        name, dot, part = h.rpartition(".")
-        out, slash, inp = name.partition("/")
-        if not dot or part not in PARTS or not slash or not out.strip() or not inp.strip() or "/" in inp:
-            raise InvalidParameterError(
-                f"column {h!r} is not <output>/<input>.<part> with part one of {list(PARTS)}", field=h)
-        channels.setdefault((out.strip(), inp.strip()), {})[part] = k
-    if not channels:
-        raise InvalidParameterError("the wide CSV has no channel columns", field="file")
-    for (o, i), parts in channels.items():
-        rect, polar = {"real", "imag"} & parts.keys(), {"mag", "phase_deg"} & parts.keys()
-        if rect and polar:
-            raise InvalidParameterError(f"channel {o}/{i} has both real/imag and mag/phase_deg columns",
-                                        field=f"{o}/{i}.real")
-        need = ("real", "imag") if rect or not polar else ("mag", "phase_deg")
-        for p in need:
-            if p not in parts:
-                raise InvalidParameterError(f"channel {o}/{i} lacks the column {o}/{i}.{p}", field=f"{o}/{i}.{p}")
+    channels = _channel_columns(header, fcol)
     n = len(rows) - 1
     if n == 0:
         raise InvalidParameterError("the CSV has a header but no data rows", field="file")
@@ -144,6 +124,33 @@ def parse_wide_csv(text: str, options: ReadOptions | Mapping[str, Any] | None = 
         std = std / np.abs(1j * w) ** {"velocity": 1, "acceleration": 2}[opts.quantity]
     fd = FrequencyData(w, tuple(keys), np.array(resp), std, stack(cohs, "coherence"), None, dict(opts.declared_units))
     return [apply_channel_map(fd, opts.channel_map)]
+
+
+def _channel_columns(header: list[str], fcol: str) -> dict[tuple[str, str], dict[str, int]]:
+    """The column index of each part of each (output, input) channel; every channel has real/imag
+    or mag/phase_deg (not both)."""
+    channels: dict[tuple[str, str], dict[str, int]] = {}
+    for k, h in enumerate(header):
+        if h == fcol:
+            continue
+        name, dot, part = h.rpartition(".")
+        out, slash, inp = name.partition("/")
+        if not dot or part not in PARTS or not slash or not out.strip() or not inp.strip() or "/" in inp:
+            raise InvalidParameterError(
+                f"column {h!r} is not <output>/<input>.<part> with part one of {list(PARTS)}", field=h)
+        channels.setdefault((out.strip(), inp.strip()), {})[part] = k
+    if not channels:
+        raise InvalidParameterError("the wide CSV has no channel columns", field="file")
+    for (o, i), parts in channels.items():
+        rect, polar = {"real", "imag"} & parts.keys(), {"mag", "phase_deg"} & parts.keys()
+        if rect and polar:
+            raise InvalidParameterError(f"channel {o}/{i} has both real/imag and mag/phase_deg columns",
+                                        field=f"{o}/{i}.real")
+        need = ("real", "imag") if rect or not polar else ("mag", "phase_deg")
+        for p in need:
+            if p not in parts:
+                raise InvalidParameterError(f"channel {o}/{i} lacks the column {o}/{i}.{p}", field=f"{o}/{i}.{p}")
+    return channels
 
 
 def write_wide_csv(fd: FrequencyData) -> str:

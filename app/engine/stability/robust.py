@@ -342,28 +342,11 @@ def _grid(poles: npt.NDArray[np.complex128], omega: FloatArray, cm: FloatArray, 
     return np.unique(np.concatenate([base, logs]))
 
 
-def channel_b_max(desc: RigDescription, st: _Structure, output: str, input: str) -> SampleResult:
-    """b_max of ``output``/``input`` of the rig's PD closed loop from its structure's modes."""
-    chain, kept, Phi, omega, cm = st.chain, st.kept, st.Phi, st.omega, st.modal_c
+def _dense_loop(acts: Any, phi_a: FloatArray, omega: FloatArray, cm: FloatArray, phi_in: FloatArray,
+                phi_o: FloatArray, velocity: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(A, b, c) of the PD closed loop in modal coordinates z = [Omega eta; d eta/dt] plus one
+    state per filtered derivative (as build_rig), from the actuators' and the channel's modal rows."""
     nq = omega.size
-
-    def shape(pos: Any) -> FloatArray:
-        if pos.node is not None:
-            c = np.zeros(chain.n_dofs)
-            c[2 * (pos.node - 1)] = 1.0
-        else:
-            c = chain.shape_vector(pos.distance_m)
-        return np.asarray(c[kept], dtype=float)
-
-    acts = desc.actuators
-    phi_a = np.array([shape(a.position) @ Phi for a in acts])  # (r, nq)
-    j_in = [a.input for a in acts].index(input)
-    sensor = next(s for s in desc.sensors if s.output == output)
-    phi_o = shape(sensor.position) @ Phi
-    velocity = sensor.quantity == "velocity"
-    pd = [i for i, a in enumerate(acts) if a.controller == "pd"]
-
-    # dense closed loop (modal coordinates, the filter states of build_rig): poles and the check
     n_s = 2 * nq
     filtered = [i for i, a in enumerate(acts) if a.tau_D_s > 0]
     n = n_s + len(filtered)
@@ -388,12 +371,38 @@ def channel_b_max(desc: RigDescription, st: _Structure, output: str, input: str)
             else:
                 A[:n_s, :n_s] -= a.kd_Ns_per_m * np.outer(f, yv)
     b = np.zeros(n)
-    b[nq:n_s] = phi_a[j_in]
+    b[nq:n_s] = phi_in
     c = np.zeros(n)
     if velocity:
         c[nq:n_s] = phi_o
     else:
         c[:nq] = phi_o / omega
+    return A, b, c
+
+
+def channel_b_max(desc: RigDescription, st: _Structure, output: str, input: str) -> SampleResult:
+    """b_max of ``output``/``input`` of the rig's PD closed loop from its structure's modes."""
+    chain, kept, Phi, omega, cm = st.chain, st.kept, st.Phi, st.omega, st.modal_c
+
+    def shape(pos: Any) -> FloatArray:
+        if pos.node is not None:
+            c = np.zeros(chain.n_dofs)
+            c[2 * (pos.node - 1)] = 1.0
+        else:
+            c = chain.shape_vector(pos.distance_m)
+        return np.asarray(c[kept], dtype=float)
+
+    acts = desc.actuators
+    phi_a = np.array([shape(a.position) @ Phi for a in acts])  # (r, nq)
+    j_in = [a.input for a in acts].index(input)
+    sensor = next(s for s in desc.sensors if s.output == output)
+    phi_o = shape(sensor.position) @ Phi
+    velocity = sensor.quantity == "velocity"
+    pd = [i for i, a in enumerate(acts) if a.controller == "pd"]
+
+    # dense closed loop (modal coordinates, the filter states of build_rig): poles and the check
+    A, b, c = _dense_loop(acts, phi_a, omega, cm, phi_a[j_in], phi_o, velocity)
+    n = A.shape[0]
     poles = np.linalg.eigvals(A).astype(np.complex128)
     if np.any(poles.real >= 0):
         return SampleResult(0.0, 0.0, "unstable", f"{int(np.sum(poles.real >= 0))} closed-loop pole(s) with Re >= 0")
