@@ -316,15 +316,9 @@ def pd_optimum(
         return _pd_optimum(rig, kd_min, kd_max, points, output, input)
 
 
-def _pd_optimum(
-    rig: Any,
-    kd_min: float | None = None,
-    kd_max: float | None = None,
-    points: int = 41,
-    output: str = "y_t",
-    input: str = "w",
-) -> PDOptimum:
-    """See :func:`pd_optimum`."""
+def _pd_optimum(rig: Any, kd_min: float | None, kd_max: float | None, points: int, output: str, input: str,
+                ) -> PDOptimum:
+    """See :func:`pd_optimum` (which runs this on one BLAS thread)."""
     A0, A1 = rig.kd_affine()
     if rig.tool_mode_index is None:
         raise InvalidParameterError("the rig has no identified tool bending mode", field="mode_criterion")
