@@ -167,7 +167,7 @@ BAD_POLICIES: list[tuple[str, Any, str, bool]] = [
     ("missing limit", _drop(["check", 3, "min"]), "check[3].min", True),
     ("unknown effect", _set(["check", 2, "allow"], ["time_delya"]), "check[2].allow[0]", True),
     ("unknown mode", _set(["check", 4, "mode"], "spindle"), "check[4].mode", True),
-    ("pitching mode on a plain model", _set(["check", 4, "mode"], "pitching"), "check[4].mode", True),
+    # (a plain model's pitching mode is named by the participation rule since issue 17: not a bad policy)
     ("mode and omega both", _set(["check", 4, "omega_rad_s"], 546.0), "check[4].mode", True),
     ("zeta of 1 or more", _set(["check", 4, "min_zeta"], 1.5), "check[4].min_zeta", True),
     ("unknown top-level key", _set(["nmae"], "x"), "nmae", True),

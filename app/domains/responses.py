@@ -11,7 +11,7 @@ the dict its service built.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
@@ -39,6 +39,29 @@ class ComplexValue(ResponseModel):
 
     real: float = Field(description="Real part.")
     imag: float = Field(description="Imaginary part.")
+
+
+class NamedModeRead(ResponseModel):
+    """One oscillating mode's identity: its name and how it was decided (docs/modes.md)."""
+
+    OMIT_WHEN_UNSET = frozenset({"omega_n_rad_s", "zeta", "rule", "confidence", "distance_rad_s", "pole_real",
+                                 "pole_imag", "participation"})
+
+    name: str | None = Field(description='"tool", "pitching", "mode_<k>", "controller_<k>"; null when undecided.')
+    identity: Literal["named", "ambiguous", "controller_state"] = Field(
+        description="named: the rule decided; ambiguous: it did not (see reason); controller_state: created by a "
+                    "controller.")
+    reason: str = Field(description="How the name was decided, with the numbers.")
+    omega_n_rad_s: float | None = Field(default=None, description="Natural frequency, rad/s.")
+    zeta: float | None = Field(default=None, description="Damping ratio.")
+    pole_real: float | None = Field(default=None, description="Re p, 1/s.")
+    pole_imag: float | None = Field(default=None, description="Im p, rad/s.")
+    rule: str | None = Field(default=None, description="energy_share, participation, frequency_order, continuation, "
+                             "kept_by_reduction or frequency_and_shape.")
+    confidence: float | None = Field(default=None, description="The rule's margin: participation ratio margin, "
+                                     "smallest MAC of a continuation or match, energy share.")
+    participation: dict[str, float] | None = Field(default=None, description="Residue shares at y_t and y_a.")
+    distance_rad_s: float | None = Field(default=None, description="From the chatter frequency (limiting_mode).")
 
 
 class ChannelRef(ResponseModel):

@@ -12,7 +12,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.domains.analyses.schemas import AnalysisMeta
-from app.domains.responses import ComplexValue, ResponseModel
+from app.domains.responses import ComplexValue, NamedModeRead, ResponseModel
 from app.domains.validation import Name
 
 
@@ -185,6 +185,8 @@ class RootLocusBranch(ResponseModel):
     real: list[float] = Field(description="Real part at each gain, 1/s.")
     imag: list[float] = Field(description="Imaginary part at each gain, rad/s.")
     label: str | None = Field(description="tool_bending, pitching or null.")
+    mode: str | None = Field(default=None, description='The mode the branch continues: "tool", "pitching", '
+                             '"mode_<k>" (both members of a pair; null: not named; docs/modes.md).')
 
 
 class RootLocusBase(ResponseModel):
@@ -202,6 +204,9 @@ class RootLocusBase(ResponseModel):
     direct_check_tolerance_ratio: float = Field(description="Worst difference over its tolerance (<= 1).")
     inserted_gains: int = Field(description="Gains inserted by refinement where branches moved too far.")
     fallback_gains: int = Field(description="Gains where tracking fell back to a direct solve.")
+    modes: list[NamedModeRead] = Field(default_factory=list, description="The named modes where the branches were "
+                                       "named (the first gain of a model locus, the base K_D of a rig's).")
+    mode_rules: dict[str, str] = Field(default_factory=dict, description="Each naming rule in words.")
     analysis: AnalysisMeta
 
 
@@ -269,4 +274,8 @@ class PDOptimumRead(ResponseModel):
     pinning: Pinning
     kd_range: list[float] = Field(min_length=2, max_length=2, description="[lowest, highest] K_D searched, N s/m.")
     published: PublishedComparison
+    tracked_mode: NamedModeRead | None = Field(default=None, description="The mode whose damping is optimised: the "
+                                               "tool mode at the base K_D, continued along K_D (docs/modes.md).")
+    modes: list[NamedModeRead] = Field(default_factory=list, description="The rig's named modes at the base K_D.")
+    mode_rules: dict[str, str] = Field(default_factory=dict, description="Each naming rule in words.")
     analysis: AnalysisMeta

@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.domains.responses import ResponseModel
+from app.domains.responses import NamedModeRead, ResponseModel
 from app.domains.validation import JSONObject, Name, Text
 
 Matrix = list[list[float]]
@@ -86,15 +86,22 @@ class Pole(ResponseModel):
     imag: float = Field(description="Imaginary part, rad/s.")
     omega_n_rad_s: float = Field(description="Natural frequency |p|, rad/s.")
     zeta: float = Field(description="Damping ratio -Re(p)/|p|.")
+    mode: str | None = Field(default=None, description='Name of the mode the pole belongs to ("tool", "pitching", '
+                             '"mode_<k>"; null for a real pole or an undecided one; docs/modes.md).')
+    identity: Literal["named", "ambiguous", "controller_state"] | None = Field(
+        default=None, description="How sure the name is (null for a real pole).")
 
 
 class PolesRead(ResponseModel):
-    """Every pole of a model."""
+    """Every pole of a model, and the names of its oscillating modes."""
 
     model_id: int
     n_states: int
     stable: bool = Field(description="Every pole has a negative real part.")
     poles: list[Pole] = Field(description="Sorted by natural frequency.")
+    modes: list[NamedModeRead] = Field(default_factory=list, description="The oscillating modes by natural frequency, "
+                                       "each with its name, rule, confidence and reason.")
+    mode_rules: dict[str, str] = Field(default_factory=dict, description="Each naming rule in words.")
 
 
 class FrequencyResponseRequest(BaseModel):

@@ -32,7 +32,7 @@ from app.domains.models.schemas import (
     PolesRead,
     ProvenanceRead,
 )
-from app.engine.core import frequency
+from app.engine.core import frequency, modes
 from app.engine.core.jsonable import plain
 from app.engine.core.statespace import StateSpace, pole_report
 
@@ -162,8 +162,23 @@ def delete(session: Session, model_id: int) -> None:
 
 
 def poles(session: Session, model_id: int) -> PolesRead:
-    report = pole_report(load_state_space(session, model_id))
+    row = get_row(session, model_id)
+    sys = to_state_space(row)
+    report = pole_report(sys)
+    report.update(modes.name_poles(report["poles"], mode_names(session, row, sys)))
     return PolesRead.model_validate({"model_id": model_id, **plain(report)})
+
+
+def mode_names(session: Session, row: Model, sys: StateSpace) -> modes.ModeSet:
+    """The names of a stored model's modes (docs/modes.md): matched to the parent model's
+    by frequency and shape when it has one, else the rig build's energy-share indices
+    (``meta``) or the participation rule."""
+    parent = None
+    if row.parent_id is not None:
+        prow = get_row(session, row.parent_id, "parent_id")
+        psys = to_state_space(prow)
+        parent = (psys.A, psys.B, psys.C, psys.outputs, prow.meta)
+    return modes.model_modes(sys.A, sys.B, sys.C, sys.outputs, row.meta, parent)
 
 
 def resolve_grid(req: FrequencyResponseRequest, settings: Settings) -> np.ndarray:

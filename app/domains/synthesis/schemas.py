@@ -6,7 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.domains.responses import ResponseModel
+from app.domains.responses import NamedModeRead, ResponseModel
 
 Method = Literal["hinf", "h2", "lqr", "mixed", "bmax"]
 Solver = Literal["clarabel", "scs"]
@@ -83,6 +83,7 @@ class SynthesisMetrics(ResponseModel):
     OMIT_WHEN_UNSET = frozenset({
         "hinf", "hinf_peak_frequency_rad_s", "h2", "control_hinf", "b_max", "chatter_frequency_rad_s", "b_max_unit",
         "b_max_note", "tool_mode_zeta", "tool_mode_frequency_rad_s", "peak_control_per_cutting_force",
+        "tool_mode", "pitching_mode_zeta", "pitching_mode_frequency_rad_s", "pitching_mode", "limiting_mode", "modes",
     })
 
     hinf: float | None = Field(default=None, description="||T_zw||_inf.")
@@ -94,8 +95,17 @@ class SynthesisMetrics(ResponseModel):
     chatter_frequency_rad_s: float | None = Field(default=None, description="With b_max, rad/s.")
     b_max_unit: str | None = Field(default=None, description='Force per length of the model, e.g. "N/mm".')
     b_max_note: str | None = Field(default=None, description="Why b_max is null.")
-    tool_mode_zeta: float | None = Field(default=None, description="Damping of the mode dominating the cutting channel.")
+    tool_mode_zeta: float | None = Field(
+        default=None, description="Damping of the tool mode: the closed-loop continuation of the open-loop tool mode "
+        "(null when it is ambiguous; tool_mode says why; docs/modes.md).")
     tool_mode_frequency_rad_s: float | None = Field(default=None, description="Its natural frequency, rad/s.")
+    tool_mode: NamedModeRead | None = Field(default=None, description="The tool mode's identity.")
+    pitching_mode_zeta: float | None = Field(default=None, description="Damping of the pitching mode's continuation.")
+    pitching_mode_frequency_rad_s: float | None = Field(default=None, description="Its natural frequency, rad/s.")
+    pitching_mode: NamedModeRead | None = Field(default=None, description="The pitching mode's identity.")
+    limiting_mode: NamedModeRead | None = Field(
+        default=None, description="The closed-loop mode nearest the chatter frequency (the one that sets b_max).")
+    modes: list[NamedModeRead] | None = Field(default=None, description="Every closed-loop oscillating mode, named.")
     peak_control_per_cutting_force: float | None = Field(default=None, description="||T_u,w_cut||_inf (N per N).")
 
 

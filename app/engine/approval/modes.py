@@ -1,19 +1,19 @@
-"""Which pole pair of a model is "the tool mode": the one place the approval checks decide it.
+"""Which pole pair of a model is "the tool mode": the approval checks' one lookup.
 
-The engine names modes in two ways today, and :func:`find_mode` uses them in this order:
+:func:`find_mode` takes the name from the engine's mode identity
+(:mod:`app.engine.core.modes`, docs/modes.md), the same names every other answer uses:
 
 1. **A model built from a rig** (``POST /api/v1/rigs/{id}/build``) carries
    ``meta.tool_mode_index`` and ``meta.pitching_mode_index``: the 1-based index, among
    the oscillatory poles (imaginary part > 1e-9 max |p|) sorted by natural frequency,
    of the mode whose strain energy lies mostly in the rig's tool (or base) parts
    (:func:`app.engine.structure.rig.build_rig`, the mode criterion's energy share).
-2. **Any other model**: the tool mode is the complex mode that dominates the cutting
-   channel (``y_t``/``w`` unless the check says otherwise), the largest peak modal
-   contribution ``|r_k| / |Re p_k|``, exactly as synthesis names the closed loop's tool
-   mode (:func:`app.engine.synthesis.design.cutting_metrics`). A pitching mode has no
-   such rule and must be named by ``omega_rad_s``.
+2. **Any other model**: the participation rule of
+   :func:`app.engine.core.modes.name_by_participation` (the mode whose residue share is
+   larger at ``y_t`` than at ``y_a`` is ``tool``, larger at ``y_a`` ``pitching``, with
+   its ratio margin). Where that rule is ambiguous, or the model has no ``y_t``/``y_a``
+   outputs, the check is refused naming ``mode``: give ``omega_rad_s`` instead.
 
-Mode identity is to be unified across the engine later; swap this function then.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from app.engine.core import modes
 from app.engine.core.errors import InvalidParameterError
 from app.engine.core.statespace import StateSpace
 
@@ -58,9 +59,8 @@ def _mode(p: complex, rule: str) -> NamedMode:
 def dominant_mode(sys: StateSpace, output: str = "y_t", input: str = "w") -> NamedMode:
     """The complex mode with the largest peak contribution ``|r_k| / |Re p_k|`` to one channel.
 
-    ``r_k = (C v_k)(w_k^T B)`` is the residue of the pole ``p_k`` in the partial-fraction
-    sum of the channel; at ``omega = Im p_k`` its term has magnitude about
-    ``|r_k| / |Re p_k|``. The rule of :func:`app.engine.synthesis.design.cutting_metrics`.
+    Not a mode name (a controller reshapes residues, so dominance changes identity):
+    kept for reports that want the dominant pole of a channel. ``r_k = (C v_k)(w_k^T B)``.
 
     Raises
     ------
@@ -74,7 +74,7 @@ def dominant_mode(sys: StateSpace, output: str = "y_t", input: str = "w") -> Nam
         raise InvalidParameterError("the model has no oscillatory mode (no complex pole pair)", field="mode")
     contrib = np.where(lam.imag > 0, np.abs(res) / np.maximum(np.abs(lam.real), 1e-300), -1.0)
     k = int(np.argmax(contrib))
-    return _mode(complex(lam[k]), f"the mode dominating {output}/{input} (largest |r_k|/|Re p_k|, as synthesis names it)")
+    return _mode(complex(lam[k]), f"the mode dominating {output}/{input} (largest |r_k|/|Re p_k|)")
 
 
 def find_mode(
@@ -101,7 +101,8 @@ def find_mode(
         The stored model's metadata (``tool_mode_index``/``pitching_mode_index`` of a
         rig build), or None.
     output, input
-        The cutting channel of the dominance rule.
+        Kept for the callers' signature (the channel of the check); the names do not
+        depend on it.
 
     Raises
     ------
@@ -124,13 +125,20 @@ def find_mode(
         return _mode(complex(osc[k]), f"the mode nearest {omega_rad_s:g} rad/s (within {tolerance:g})")
     key = f"{mode}_mode_index"
     index = (meta or {}).get(key)
-    if index is not None:
-        if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= osc.size:
-            raise InvalidParameterError(
-                f"meta.{key} = {index!r} but the model has {osc.size} oscillatory modes", field="mode")
-        return _mode(complex(osc[index - 1]), f"meta.{key} = {index} (the rig build's energy-share criterion)")
-    if mode == "tool":
-        return dominant_mode(sys, output, input)
-    raise InvalidParameterError(
-        f"the {mode} mode is named only for a model built from a rig (meta.{key}); "
-        "give omega_rad_s and tolerance instead", field="mode")
+    if index is not None and (isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= osc.size):
+        raise InvalidParameterError(
+            f"meta.{key} = {index!r} but the model has {osc.size} oscillatory modes", field="mode")
+    if mode not in (modes.TOOL, modes.PITCHING):
+        raise InvalidParameterError(f"unknown mode {mode!r}; name tool or pitching, or give omega_rad_s", field="mode")
+    named = modes.names_for_model(sys.A, sys.B, sys.C, sys.outputs, meta)
+    m = named.get(mode)
+    if m is not None and m.identity == "named":
+        if index is not None:
+            return _mode(m.pole, f"meta.{key} = {index} (the rig build's energy-share criterion)")
+        return _mode(m.pole, f"the {mode} mode by the {m.rule} rule ({m.reason}; confidence {m.confidence:.3g})")
+    amb = [x for x in named.modes if x.identity == "ambiguous" and mode in x.reason]
+    why = amb[0].reason if amb else (f"no mode meets the {mode} rule (docs/modes.md)" if modes.TOOL_OUTPUT in sys.outputs
+                                     and modes.BASE_OUTPUT in sys.outputs else
+                                     f"the model has no {modes.TOOL_OUTPUT}/{modes.BASE_OUTPUT} outputs to name it by")
+    raise InvalidParameterError(f"the {mode} mode is not decided: {why}; give omega_rad_s and tolerance instead",
+                                field="mode")

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import find_peaks
 
+from app.engine.core import modes
 from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
 from app.engine.diagnose.base import Components, Effect, Kind, Parts, register
 from app.engine.diagnose.residual import Shared
@@ -231,8 +232,14 @@ def modal_data(model: StateSpace, sh: Shared) -> dict[str, Any] | None:
     right = W @ model.B[:, ii]
     upper = np.flatnonzero(lam.imag > 1e-9 * np.maximum(np.abs(lam), 1.0))
     order = upper[np.argsort(np.abs(lam[upper]))]
+    # the engine's mode names (docs/modes.md): mode_index k is reported with the name of that mode
+    named = modes.name_by_participation(model.A, model.B, {o: model.C[i] for i, o in enumerate(model.outputs)})
+    names = []
+    for i, k in enumerate(order):
+        m = named.name_of(complex(lam[k]))
+        names.append(m.name if m is not None else f"mode_{i + 1}")
     data = {"lam": lam, "V": V, "W": W, "left": left, "right": right, "modes": [int(k) for k in order],
-            "omega_zeta": [(float(abs(lam[k])), float(-lam[k].real / abs(lam[k]))) for k in order]}
+            "omega_zeta": [(float(abs(lam[k])), float(-lam[k].real / abs(lam[k]))) for k in order], "names": names}
     sh.extra["modal"] = data
     return data
 
@@ -257,7 +264,8 @@ class ModeShift(Kind):
 
     def parameters(self, eff: Effect, theta: FloatArray) -> dict[str, Any]:
         return {
-            "mode_index": int(eff.target["mode_index"]), "omega_rad_s": float(theta[0]), "zeta": float(theta[1]),
+            "mode_index": int(eff.target["mode_index"]), "mode": str(eff.data.get("mode_name", "")),
+            "omega_rad_s": float(theta[0]), "zeta": float(theta[1]),
             "omega_model_rad_s": float(eff.data["omega_model_rad_s"]), "zeta_model": float(eff.data["zeta_model"]),
         }
 
@@ -273,7 +281,8 @@ class ModeShift(Kind):
     def evidence(self, eff: Effect, sh: Shared) -> str:
         w, z = eff.theta
         d = eff.data
-        return (f"mode {eff.target['mode_index']} of the model at {d['omega_model_rad_s']:.4g} rad/s "
+        return (f"mode {eff.target['mode_index']} ({d.get('mode_name', '')}) of the model at "
+                f"{d['omega_model_rad_s']:.4g} rad/s "
                 f"(zeta {d['zeta_model']:.3g}) appears in the measurement at {w:.4g} rad/s (zeta {z:.3g}): "
                 f"a {100 * (w / d['omega_model_rad_s'] - 1):+.3g} % frequency error (stiffness, mass, "
                 "dimension or material)")
@@ -311,8 +320,14 @@ def mode_shift_effect(sh: Shared, md: dict[str, Any], mode_index: int, k: int) -
     zeta = -lam.real / wn
     return Effect("mode_shift", {"mode_index": mode_index}, (wn, max(zeta, 1e-5)), {
         "lam": lam, "Rpt": mode_residue_points(sh, md, k), "omega_model_rad_s": wn, "zeta_model": zeta,
-        "pole_index": k,
+        "pole_index": k, "mode_name": mode_name(md, mode_index),
     })
+
+
+def mode_name(md: dict[str, Any], mode_index: int) -> str:
+    """The engine's name of mode ``mode_index`` (``tool``, ``pitching``, ``mode_<k>``; docs/modes.md)."""
+    names = md.get("names") or []
+    return str(names[mode_index]) if 0 <= mode_index < len(names) else f"mode_{mode_index + 1}"
 
 
 def propose_mode_shift(

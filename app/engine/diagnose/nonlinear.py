@@ -63,7 +63,8 @@ class Nonlinearity(Kind):
             for k in range(lv.size)
         ]
         return {
-            "mode_index": int(eff.target["mode_index"]), "quantity": quantity, "trend": trend,
+            "mode_index": int(eff.target["mode_index"]), "mode": str(eff.data.get("mode_name", "")),
+            "quantity": quantity, "trend": trend,
             "slope_per_unit_level": float(slope), "omega_model_rad_s": float(eff.data["omega_model_rad_s"]),
             "per_level": per_level,
         }
@@ -102,7 +103,7 @@ class Nonlinearity(Kind):
         lv = [d["excitation_level"] for d in p["per_level"]]
         vals = [d[p["quantity"]] for d in p["per_level"]]
         pairs = ", ".join(f"{v:.4g} at level {lvl:g}" for lvl, v in zip(lv, vals, strict=True))
-        return (f"mode {p['mode_index']} ({p['omega_model_rad_s']:.4g} rad/s in the model) changes with the "
+        return (f"mode {p['mode_index']} ({p['mode']}, {p['omega_model_rad_s']:.4g} rad/s in the model) changes with the "
                 f"excitation level: {p['quantity']} {pairs} ({p['trend']}); a linear effect cannot explain "
                 "this, the rig behaves nonlinearly")
 

@@ -14,12 +14,14 @@ its force per length (``b_max_unit``) and depths in its length unit. A rig is SI
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
+from app.engine.core import modes
 from app.engine.core.errors import UnknownChannelError
 from app.engine.core.fdata import FrequencyData
 from app.engine.core.statespace import ComplexArray, StateSpace
@@ -155,7 +157,21 @@ def model_root_locus_analysis(
 ) -> dict[str, Any]:
     """Root locus of u = -k y on one channel of a model, checked against direct eigenvalues."""
     locus = model_root_locus(sys, input, output, gain_min, gain_max, points, radius_rad_s, check_gains=CHECK_GAINS)
-    return {**locus.to_dict(), "input": input, "output": output}
+    named = _model_locus_names(sys, input, output, float(locus.gains[0]))
+    locus = dataclasses.replace(locus, mode_names=modes.locus_names(locus.poles[0], named))
+    return {**locus.to_dict(), **modes.mode_table(named), "input": input, "output": output}
+
+
+def _model_locus_names(sys: StateSpace, input: str, output: str, gain: float) -> modes.ModeSet:
+    """The model's mode names (participation rule) at the locus' first gain: at k = 0 the
+    open loop's, else carried there by continuation in kappa = k / (1 + k D)."""
+    start = modes.name_by_participation(sys.A, sys.B, {n: sys.C[i] for i, n in enumerate(sys.outputs)})
+    if gain == 0.0:
+        return start
+    ii, oi = sys.input_index(input), sys.output_index(output)
+    kappa = gain / (1.0 + gain * float(sys.D[oi, ii]))
+    A1 = -np.outer(sys.B[:, ii], sys.C[oi, :])
+    return modes.continue_modes(sys.A, A1, start, kappa, what=f"the gain from 0 to {gain:g}").modes
 
 
 def rig_root_locus_analysis(
@@ -179,7 +195,16 @@ def rig_root_locus_analysis(
         if mode.kind in ("tool_bending", "pitching"):
             named[mode.kind] = complex(mode.pole.real, abs(mode.pole.imag))
     locus = label_branches(locus, base, named)
-    return {**locus.to_dict(), "kd_base_Ns_per_m": base, "kd_unit": "N s/m"}
+    names = rig_mode_names(rig)
+    i_base = int(np.argmin(np.abs(locus.gains - base)))
+    locus = dataclasses.replace(locus, mode_names=modes.locus_names(locus.poles[i_base], names))
+    return {**locus.to_dict(), **modes.mode_table(names), "kd_base_Ns_per_m": base, "kd_unit": "N s/m"}
+
+
+def rig_mode_names(rig: Any) -> modes.ModeSet:
+    """A built rig's modes named by its energy-share criterion (:mod:`app.engine.core.modes`)."""
+    m = rig.model
+    return modes.names_from_rig_kinds(m.A, m.C, m.outputs, rig.modes)
 
 
 def pd_optimum_analysis(
@@ -187,4 +212,10 @@ def pd_optimum_analysis(
     input: str = "w",
 ) -> dict[str, Any]:
     """Optimal-damping K_D, b_max there and at the base, the b_max optimum, curves (section 5.3)."""
-    return pd_optimum(rig, kd_min, kd_max, points, output, input).to_dict()
+    out = pd_optimum(rig, kd_min, kd_max, points, output, input).to_dict()
+    names = rig_mode_names(rig)
+    tool = names.get(modes.TOOL)
+    tracked = None if tool is None else {
+        **tool.to_dict(), "reason": f"the root-locus branch through the {tool.name} mode at the base K_D "
+        f"({tool.omega_n_rad_s:.6g} rad/s), followed continuously in K_D; {tool.reason}"}
+    return {**out, "tracked_mode": tracked, **modes.mode_table(names)}

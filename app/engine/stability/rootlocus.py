@@ -98,6 +98,10 @@ class RootLocus:
         Worst difference from the direct eig over its tolerance (<= 1; see
         ``_direct_check``: 1e-9 relative, or ten times the reference eig's own error
         bound where that is larger).
+    mode_names
+        Per branch, the engine's name of the mode it continues (``"tool"``,
+        ``"pitching"``, ``"mode_<k>"``; both members of a pair), set by
+        :func:`app.engine.core.modes.locus_names`; empty when not named.
     """
 
     gains: FloatArray
@@ -112,6 +116,7 @@ class RootLocus:
     fallback_gains: int
     radius_rad_s: float | None = None
     direct_check_tolerance_ratio: float = 0.0
+    mode_names: tuple[str | None, ...] = ()
 
     def branch(self, label: str) -> ComplexArray:
         """The poles of the labelled branch along the gains."""
@@ -138,7 +143,7 @@ class RootLocus:
             "gain_name": self.gain_name,
             "branches": [
                 {"real": self.poles[:, j].real.tolist(), "imag": self.poles[:, j].imag.tolist(),
-                 "label": self.labels[j]}
+                 "label": self.labels[j], "mode": self.mode_names[j] if self.mode_names else None}
                 for j in vis
             ],
             "open_loop_poles": _complex_list(self.open_loop_poles, self.radius_rad_s),

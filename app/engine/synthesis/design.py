@@ -33,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg
 
+from app.engine.core import modes
 from app.engine.core.errors import (
     EngineError,
     InfeasibleError,
@@ -766,13 +767,18 @@ def _region_value(poles: npt.NDArray[np.complex128], name: str) -> float:
     return float(np.max(wn))
 
 
-def cutting_metrics(plant: GeneralizedPlant, ctrl: Controller, Acl: FloatArray | None = None) -> dict[str, Any]:
+def cutting_metrics(plant: GeneralizedPlant, ctrl: Controller, Acl: FloatArray | None = None,
+                    open_loop_modes: modes.ModeSet | None = None) -> dict[str, Any]:
     """b_max, tool-mode damping and peak control per cutting force of the closed loop.
 
     * ``b_max``: :func:`app.engine.stability.bmax.b_max` of the closed-loop cutting channel
       (inf when Re g is never negative);
-    * ``tool_mode_zeta``: damping ratio of the closed-loop mode that dominates the
-      cutting channel (largest peak modal contribution |r_k| / |Re p_k|);
+    * ``tool_mode_zeta``, ``tool_mode_frequency_rad_s``: the closed-loop continuation of
+      the open-loop tool mode (homotopy in the gain, :mod:`app.engine.core.modes`); the
+      open loop's names are ``open_loop_modes`` or, by default, the participation rule
+      on the plant's measured outputs (the cutting output standing for ``y_t``); also
+      ``pitching_mode_*``, ``limiting_mode`` (the mode nearest the chatter frequency)
+      and ``modes`` (docs/modes.md);
     * ``peak_control_per_cutting_force``: ||T_{u, w_cut}||_inf.
     """
     from app.engine.core.statespace import StateSpace
@@ -791,16 +797,10 @@ def cutting_metrics(plant: GeneralizedPlant, ctrl: Controller, Acl: FloatArray |
         out["b_max"] = float("inf")
         out["chatter_frequency_rad_s"] = None
         out["b_max_note"] = "no stability limit"
-    lam, V = np.linalg.eig(cut.A)
-    res = (cut.C @ V)[0] * np.linalg.solve(V, cut.B.astype(np.complex128))[:, 0]
-    contrib = np.where(lam.imag > 0, np.abs(res) / np.maximum(-lam.real, 1e-300), -1.0)
-    if np.any(lam.imag > 0):
-        k = int(np.argmax(contrib))
-        out["tool_mode_zeta"] = float(-lam[k].real / abs(lam[k]))
-        out["tool_mode_frequency_rad_s"] = float(abs(lam[k]))
-    else:
-        out["tool_mode_zeta"] = None
-        out["tool_mode_frequency_rad_s"] = None
+    if open_loop_modes is None:
+        outputs = modes.plant_outputs(plant.y_names, plant.C2, plant.cutting.Cz)
+        open_loop_modes = modes.name_by_participation(plant.A, np.hstack([plant.B1, plant.B2]), outputs)
+    out.update(modes.cutting_mode_metrics(open_loop_modes, plant.A, cut.A, out["chatter_frequency_rad_s"]))
     eff_cut = Channel(plant.cutting.Bw, plant.cutting.Dw21, np.zeros((plant.nu, plant.n)),
                       np.zeros((plant.nu, 1)), np.eye(plant.nu), "u")
     e = closed_loop(plant, ctrl, eff_cut)

@@ -116,8 +116,7 @@ def test_a_misspelt_key_gets_a_suggestion() -> None:
 def test_binding_refuses_channels_the_subject_lacks_before_computing() -> None:
     sys = StateSpace.from_dict(truth.model_doc())
     for check, field in (({"kind": "b_max", "output": "y_x", "min": 1.0}, "check[0].output"),
-                         ({"kind": "controller", "input": "u"}, "check[0].input"),
-                         ({"kind": "damping", "mode": "pitching", "min_zeta": 0.01}, "check[0].mode")):
+                         ({"kind": "controller", "input": "u"}, "check[0].input")):
         pol = parse_policy({"name": "x", "subject": {"model": "m", "controller": "c"}, "check": [check]})
         from app.engine.approval.checks import ControllerSpec
 
@@ -125,6 +124,12 @@ def test_binding_refuses_channels_the_subject_lacks_before_computing() -> None:
         with pytest.raises(PolicyError) as err:
             bind(pol, sub)
         assert err.value.field == field
+    # a stored mode index the model does not have (eq. 5.20 has two oscillating modes)
+    pol = parse_policy({"name": "x", "subject": {"model": "m"},
+                        "check": [{"kind": "damping", "mode": "pitching", "min_zeta": 0.01}]})
+    with pytest.raises(PolicyError) as err:
+        bind(pol, Subject(sys, model_meta={"pitching_mode_index": 7}))
+    assert err.value.field == "check[0].mode"
     wrong = {"controller": {"K": [[1.0]], "inputs": ["y_q"], "outputs": ["u"]}}
     pol = parse_policy({"name": "x", "subject": {"model": "m", "controller": "c"}, "check": [{"kind": "controller"}]})
     from app.engine.approval.checks import ControllerSpec
