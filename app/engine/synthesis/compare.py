@@ -23,7 +23,8 @@ import numpy.typing as npt
 import scipy.optimize
 
 from app.engine.core.jsonable import nullable_floats, plain
-from app.engine.synthesis.design import SynthesisResult, cutting_metrics
+from app.engine.core.modes import TOOL, closed_loop_modes
+from app.engine.synthesis.design import SynthesisResult, cutting_metrics, open_loop_mode_names
 from app.engine.synthesis.plant import GeneralizedPlant
 from app.engine.synthesis.verify import Controller, closed_loop, eigvals, h2_norm, hinf_norm
 
@@ -62,16 +63,18 @@ def optimal_damping_pd(plant: GeneralizedPlant) -> tuple[float, Controller] | No
         K[0, iv] = -dkd
         return Controller.static(K)
 
+    names = open_loop_mode_names(plant)
+
     def zeta(dkd: float) -> float:
         A = closed_loop(plant, ctrl(dkd)).A
         lam = eigvals(A)
         if np.max(lam.real) >= 0:
             return -1.0
-        cpx = lam[lam.imag > 0]
-        if cpx.size == 0:
-            return 1.0
-        k = int(np.argmin(np.abs(np.abs(cpx) - w_tool)))
-        return float(-cpx[k].real / abs(cpx[k]))
+        # the tool mode is the continuation of the open-loop tool mode (docs/modes.md)
+        tool = closed_loop_modes(plant.A, A, names).modes.get(TOOL)
+        if tool is None or tool.identity != "named":
+            return -1.0 if tool is None else (1.0 if tool.pole.imag == 0 else -1.0)
+        return tool.zeta
 
     # the natural scale of dK_D: the model's damping entries over the control input's size
     b = float(np.max(np.abs(plant.B2))) or 1.0

@@ -767,6 +767,14 @@ def _region_value(poles: npt.NDArray[np.complex128], name: str) -> float:
     return float(np.max(wn))
 
 
+def open_loop_mode_names(plant: GeneralizedPlant) -> modes.ModeSet:
+    """The plant's modes named by the participation rule (docs/modes.md) on its measured
+    outputs, the cutting channel's output standing for ``y_t`` when it is not measured."""
+    tool_row = None if plant.cutting is None else plant.cutting.Cz
+    outputs = modes.plant_outputs(plant.y_names, plant.C2, tool_row)
+    return modes.name_by_participation(plant.A, np.hstack([plant.B1, plant.B2]), outputs)
+
+
 def cutting_metrics(plant: GeneralizedPlant, ctrl: Controller, Acl: FloatArray | None = None,
                     open_loop_modes: modes.ModeSet | None = None) -> dict[str, Any]:
     """b_max, tool-mode damping and peak control per cutting force of the closed loop.
@@ -798,8 +806,7 @@ def cutting_metrics(plant: GeneralizedPlant, ctrl: Controller, Acl: FloatArray |
         out["chatter_frequency_rad_s"] = None
         out["b_max_note"] = "no stability limit"
     if open_loop_modes is None:
-        outputs = modes.plant_outputs(plant.y_names, plant.C2, plant.cutting.Cz)
-        open_loop_modes = modes.name_by_participation(plant.A, np.hstack([plant.B1, plant.B2]), outputs)
+        open_loop_modes = open_loop_mode_names(plant)
     out.update(modes.cutting_mode_metrics(open_loop_modes, plant.A, cut.A, out["chatter_frequency_rad_s"]))
     eff_cut = Channel(plant.cutting.Bw, plant.cutting.Dw21, np.zeros((plant.nu, plant.n)),
                       np.zeros((plant.nu, 1)), np.eye(plant.nu), "u")
