@@ -127,7 +127,15 @@ def cmd_synthesize(args: argparse.Namespace) -> int:
             lines.append(f"dynamic controller of order {len(c['A'])} (use --json for the matrices)")
         m = r["metrics"]
         lines.append("metrics: " + ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
-                                            for k, v in m.items()))
+                                            for k, v in m.items() if not isinstance(v, dict | list)))
+        # the named closed-loop modes (docs/modes.md): name, frequency, damping, identity
+        if m.get("modes"):
+            lines.append("modes: " + "; ".join(
+                f"{x['name']} {x['omega_n_rad_s']:.6g} rad/s zeta {x['zeta']:.4g} ({x['identity']}, {x['rule']})"
+                for x in m["modes"]))
+        if m.get("limiting_mode"):
+            lim = m["limiting_mode"]
+            lines.append(f"limiting mode (nearest the chatter frequency): {lim['name']} at {lim['omega_n_rad_s']:.6g} rad/s")
         if r.get("comparison"):
             keys = ["design", "b_max", "tool_mode_zeta", "peak_control_per_cutting_force", "hinf", "h2"]
             lines.append(table(keys, [[row.get(k) for k in keys] for row in r["comparison"]]))
