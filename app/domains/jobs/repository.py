@@ -9,18 +9,15 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.db.tables import Job
+from app.domains.kit.repository import Repository
 
 UNFINISHED = ("queued", "running")
 
+#: Job rows (the toolkit's get or 404 and add; the listing here is newest first).
+JOBS: Repository[Job] = Repository(Job, "job")
 
-def get(session: Session, job_id: int) -> Job | None:
-    return session.get(Job, job_id)
-
-
-def add(session: Session, row: Job) -> Job:
-    session.add(row)
-    session.flush()
-    return row
+get = JOBS.get
+add = JOBS.add
 
 
 def list_jobs(session: Session, *, status: str | None, kind: str | None, limit: int, offset: int,

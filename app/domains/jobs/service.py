@@ -46,7 +46,6 @@ from app.domains.errors import (
     NotFoundError,
     RequestValidationFailed,
     ServiceError,
-    not_found,
 )
 from app.domains.jobs import repository as repo
 from app.domains.jobs.schemas import (
@@ -386,11 +385,8 @@ def submit_call(session: Session, state: Any, kind: str, params: Mapping[str, An
 # --------------------------------------------------------------------------- reading
 
 
-def _row(session: Session, job_id: int) -> Job:
-    row = repo.get(session, job_id)
-    if row is None:
-        raise not_found("job", job_id)
-    return row
+#: ``_row(session, job_id)``: the stored job; NotFoundError (404) naming ``id``.
+_row = repo.JOBS.get_or_404
 
 
 def _progress(row: Job) -> dict[str, Any]:

@@ -2,36 +2,26 @@
 
 from __future__ import annotations
 
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.tables import DesignSession
+from app.domains.kit.repository import Repository, contains_ci
 
+#: Design sessions (the toolkit's get or 404, add, pages, delete).
+SESSIONS: Repository[DesignSession] = Repository(DesignSession, "session")
 
-def get(session: Session, session_id: int) -> DesignSession | None:
-    return session.get(DesignSession, session_id)
+get = SESSIONS.get
+add = SESSIONS.add
+delete = SESSIONS.delete
 
 
 def by_token(session: Session, token: str) -> DesignSession | None:
     return session.scalars(select(DesignSession).where(DesignSession.share_token == token)).first()
 
 
-def add(session: Session, row: DesignSession) -> DesignSession:
-    session.add(row)
-    session.flush()
-    return row
-
-
-def delete(session: Session, row: DesignSession) -> None:
-    session.delete(row)
-    session.flush()
-
-
 def list_page(session: Session, *, name_contains: str | None, limit: int, offset: int,
               ) -> tuple[list[DesignSession], int]:
-    q = select(DesignSession)
-    if name_contains:
-        q = q.where(func.lower(DesignSession.name).contains(name_contains.lower(), autoescape=True))
-    total = int(session.scalar(select(func.count()).select_from(q.subquery())) or 0)
-    rows = session.scalars(q.order_by(DesignSession.id).limit(limit).offset(offset)).all()
-    return list(rows), total
+    """One page of sessions, oldest first, and the total count."""
+    conds = [contains_ci(DesignSession.name, name_contains)] if name_contains else []
+    return SESSIONS.page(session, conds, limit=limit, offset=offset)

@@ -23,7 +23,6 @@ from app.domains.errors import (
     NotFoundError,
     PayloadTooLargeError,
     ServiceError,
-    not_found,
 )
 from app.domains.sessions import repository as repo
 from app.domains.sessions.schemas import (
@@ -80,11 +79,8 @@ def _check_state(state: dict[str, Any]) -> dict[str, Any]:
     return state
 
 
-def get_row(session: Session, session_id: int) -> DesignSession:
-    row = repo.get(session, session_id)
-    if row is None:
-        raise not_found("session", session_id)
-    return row
+#: ``get_row(session, session_id, field="id")``: the stored session; NotFoundError (404) naming ``field``.
+get_row = repo.SESSIONS.get_or_404
 
 
 def read(row: DesignSession) -> SessionRead:
