@@ -6,16 +6,13 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.db.tables import Approval
+from app.domains.kit.repository import Repository
 
+#: Approvals (the toolkit's get or 404 and add; never edited or deleted).
+APPROVALS: Repository[Approval] = Repository(Approval, "approval")
 
-def add(session: Session, row: Approval) -> Approval:
-    session.add(row)
-    session.flush()
-    return row
-
-
-def get(session: Session, approval_id: int) -> Approval | None:
-    return session.get(Approval, approval_id)
+add = APPROVALS.add
+get = APPROVALS.get
 
 
 def for_model(session: Session, model_id: int, *, policy: str | None, limit: int, offset: int) -> tuple[list[Approval], int]:

@@ -17,7 +17,7 @@ from app.domains.approvals.schemas import (
     ApprovalRead,
     ApprovalSummary,
 )
-from app.domains.errors import InvalidRequestError, NotFoundError, not_found
+from app.domains.errors import InvalidRequestError, NotFoundError
 from app.domains.measurements import service as measurements
 from app.domains.models import service as models
 from app.domains.synthesis import service as synthesis
@@ -123,10 +123,7 @@ def read(row: Approval) -> ApprovalRead:
 
 
 def get(session: Session, approval_id: int) -> ApprovalRead:
-    row = repo.get(session, approval_id)
-    if row is None:
-        raise not_found("approval", approval_id)
-    return read(row)
+    return read(repo.APPROVALS.get_or_404(session, approval_id))
 
 
 def _model_known(session: Session, model_id: int, policy: str | None) -> None:
