@@ -60,7 +60,27 @@ class Settings(BaseSettings):
         "parallel in the thread pool; on a shared 2-core machine a 2-thread BLAS made a 200-state frequency "
         "response 10x slower (docs/frequency.md).",
     )
-    CORS_ORIGINS: list[str] = Field(default_factory=list, description="Origins allowed by CORS (dashboards).")
+    CORS_ORIGINS: list[str] = Field(
+        default_factory=list, description="Origins allowed by CORS (dashboards); also the only other sites whose "
+        "browser pages may send unsafe requests (POST, PUT, PATCH, DELETE)."
+    )
+    ALLOWED_HOSTS: list[str] = Field(
+        default_factory=lambda: ["localhost", "127.0.0.1", "::1"],
+        description="Host header values accepted (names, without port); '*' accepts any. A server reachable "
+        "on a network lists its own names here (protects against DNS rebinding).",
+    )
+    MAX_REQUEST_MEMORY_MB: int = Field(
+        default=2048, ge=16, description="Memory one analysis may use, estimated from its sizes before it "
+        "runs; a larger one is refused with 413 naming the field (or can be submitted as a job).",
+    )
+    MAX_REQUEST_SECONDS: float = Field(
+        default=120.0, gt=0, description="Wall-clock budget of one analysis: refused with 413 when its estimate "
+        "exceeds it; a request running past it is answered 503 with Retry-After.",
+    )
+    MAX_HEAVY_REQUESTS: int = Field(
+        default=2, ge=1, description="Heavy analyses computed at once; beyond it 503 with Retry-After (light "
+        "requests are not counted and stay fast).",
+    )
     LOG_LEVEL: Literal["debug", "info", "warning", "error"] = "info"
     DASK_SCHEDULER: str = Field(
         default="", description="Dask scheduler for jobs, e.g. tcp://host:8786; empty: an in-process cluster "

@@ -20,10 +20,10 @@ router = APIRouter(tags=["synthesis"])
 @router.post("/models/{model_id}/synthesize", status_code=status.HTTP_201_CREATED, response_model=SynthesisRead)
 def synthesize_model(
     model_id: ModelId, body: ModelSynthesizeRequest,
-    session: SessionDep, response: Response,
+    session: SessionDep, settings: SettingsDep, response: Response,
 ) -> SynthesisRead:
     """Design a controller by LMIs from the model's channel roles, verify it independently, store it."""
-    out = service.synthesize_for_model(session, model_id, body)
+    out = service.synthesize_for_model(session, model_id, body, settings)
     response.headers["Location"] = f"/api/v1/controllers/{out.controller_id}"
     return out
 

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db.arrays import pack, unpack
 from app.db.tables import Controller
+from app.domains import budget
 from app.domains.errors import PayloadTooLargeError
 from app.domains.models.service import get_row, to_state_space
 from app.domains.synthesis.repository import CONTROLLERS
@@ -22,6 +23,8 @@ from app.domains.synthesis.schemas import (
 )
 from app.engine.core.jsonable import plain
 from app.engine.synthesis import GeneralizedPlant, from_model, plant_from_dict, synthesize
+from app.engine.synthesis.budget import SynthesisCost, estimate_sizes
+from app.engine.synthesis.budget import estimate as estimate_cost
 from app.engine.synthesis.compare import report
 
 
@@ -53,11 +56,30 @@ def _store(session: Session, out: dict[str, Any], res: Any, model_id: int | None
     return CONTROLLERS.add(session, row)
 
 
-def synthesize_for_model(session: Session, model_id: int, body: ModelSynthesizeRequest) -> SynthesisRead:
+def check_budget(settings: Settings | None, plant: GeneralizedPlant | SynthesisCost, method: str, field: str) -> None:
+    """413 naming ``field`` when the synthesis is estimated over the request budgets (before any LMI is built)."""
+    if settings is None:
+        return
+    cost = plant if isinstance(plant, SynthesisCost) else estimate_cost(plant, method)
+    what = (f"the {method} synthesis of {cost.n_states} states ({'output' if cost.output_feedback else 'state'} "
+            f"feedback, {cost.n_vars} LMI variables)")
+    budget.check(settings, what, cost.memory_mb, cost.seconds, field,
+                 "reduce the model first (POST /api/v1/models/{id}/reduce) to a few tens of states")
+
+
+def synthesize_for_model(session: Session, model_id: int, body: ModelSynthesizeRequest,
+                         settings: Settings | None = None) -> SynthesisRead:
     """Design for stored model ``model_id`` from its channel roles; store the controller (parent = the model)."""
     mrow = get_row(session, model_id)
+    # the lower estimate from the stored sizes first (state feedback when as many measurements as
+    # states): a model far too large is refused before its arrays are read or its plant is built
+    measured = body.roles.get("measured") if isinstance(body.roles, dict) else None
+    ny = len(measured) if isinstance(measured, list) else mrow.n_outputs
+    check_budget(settings, estimate_sizes(body.method, mrow.n_states, 1, ny, ny == mrow.n_states), body.method,
+                 "model_id")
     sys = to_state_space(mrow)
     plant = from_model(sys, body.roles, body.weights)
+    check_budget(settings, plant, body.method, "model_id")
     out, res = _design(plant, body)
     row = _store(session, out, res, model_id, body, f"for model {model_id}")
     return SynthesisRead.model_validate({"controller_id": row.id, "model_id": model_id, **out})
@@ -71,6 +93,7 @@ def synthesize_for_plant(session: Session, body: PlantSynthesizeRequest, setting
             f"the plant has {len(A)} states; this server accepts at most {settings.MAX_STATES}", field="plant.A"
         )
     plant = plant_from_dict(body.plant)
+    check_budget(settings, plant, body.method, "plant.A")
     out, res = _design(plant, body)
     row = _store(session, out, res, None, body, "for a generalised plant")
     return SynthesisRead.model_validate({"controller_id": row.id, "model_id": None, **out})

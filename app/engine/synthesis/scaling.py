@@ -211,8 +211,9 @@ def _choose_scaling(p: GeneralizedPlant) -> Scaling:
     kind = "modal"
     if T is None:
         kind = "balanced"
-        _, (perm, sc) = scipy.linalg.matrix_balance(A, separate=True, permute=False)
-        T = np.diag(sc.astype(np.float64))
+        # separate=True returns (scale, permutation): the scale vector is the first
+        _, (sc, _perm) = scipy.linalg.matrix_balance(A, separate=True, permute=False)
+        T = np.diag(np.asarray(sc, dtype=np.float64))
     Tinv = np.linalg.inv(T)
     # per-mode (block) rescaling to balance input and output couplings
     B = np.hstack([p.B1, p.B2])
