@@ -7,7 +7,8 @@
 # mutants, counting timeouts as killed) and the surviving mutants with their diffs, and
 # leaves the copy's path for `mutmut show`. Not part of scripts/test.sh: it takes minutes
 # to an hour per module. The scores go in docs/testing.md.
-# Environment: MUTATION_CHILDREN (default: number of cores), KEEP=1 keeps the copy.
+# Environment: MUTATION_CHILDREN (default: number of cores). The copy is kept (survivors.txt,
+# mutants/) for `mutmut show` and scripts/mutation_recheck.py; remove it when done.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 if [ $# -lt 1 ]; then
@@ -67,12 +68,27 @@ else:
 pathlib.Path("survivors.txt").write_text("\n".join(survivors) + ("\n" if survivors else ""))
 PY
 if [ -s survivors.txt ]; then
-    echo "== survivors (diffs: $venv/bin/mutmut show NAME, in $work)"
-    while read -r name; do
-        echo "--- $name"
-        "$venv/bin/mutmut" show "$name" 2>/dev/null | sed -n '3,40p'
-    done < survivors.txt
+    echo "== survivors (full diff: cd $work && $venv/bin/mutmut show NAME)"
+    # the diffs from the mutated module in one process (mutmut show costs seconds per mutant)
+    "$venv/bin/python" - "mutants/$module" survivors.txt <<'PY'
+import ast, difflib, re, sys
+lines = open(sys.argv[1]).read().splitlines()
+tree = ast.parse("\n".join(lines))
+nodes = [n for t in tree.body for n in ([t] + (t.body if isinstance(t, ast.ClassDef) else []))]
+funcs = {n.name: lines[n.lineno - 1:n.end_lineno] for n in nodes
+         if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))}
+for name in open(sys.argv[2]).read().split():
+    short = name.rsplit(".", 1)[-1]
+    base = re.sub(r"__mutmut_\d+$", "", short)
+    orig, mut = funcs.get(base + "__mutmut_orig"), funcs.get(short)
+    print("---", name)
+    if orig is None or mut is None:
+        print("    (diff not found; use mutmut show)")
+        continue
+    mut = [mut[0].replace(short, base + "__mutmut_orig", 1)] + mut[1:]
+    for line in difflib.unified_diff(orig, mut, lineterm="", n=0):
+        if not line.startswith(("---", "+++", "@@")):
+            print("   ", line)
+PY
 fi
-if [ "${KEEP:-0}" != 1 ]; then
-    echo "(the copy $work is kept for mutmut show; remove it when done)" >&2
-fi
+echo "(the copy $work is kept for mutmut show and scripts/mutation_recheck.py; remove it when done)" >&2
