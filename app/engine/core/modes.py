@@ -83,9 +83,9 @@ MAC_MIN = 0.9
 MATCH_RATIO = 0.5
 #: A match nearer than this fraction of the next candidate's distance needs no eigenvector check.
 FAR_RATIO = 0.05
-#: Smallest continuation step in t before a crossing is declared unresolved.
+#: Smallest continuation step (fraction of the path) before a crossing is declared unresolved.
 MIN_STEP = 1e-9
-#: Largest continuation step in t.
+#: Largest continuation step (fraction of the path).
 MAX_STEP = 0.05
 #: Largest number of continuation steps (accepted plus refused).
 MAX_STEPS = 50_000
@@ -447,7 +447,8 @@ def _base(tag: tuple[str, int]) -> str:
 
 
 def _assign(pred: ComplexArray, lam: ComplexArray, Vp: ComplexArray, V: ComplexArray, tags: list[tuple[str, int]]
-            ) -> tuple[npt.NDArray[np.int64], FloatArray, npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+            ) -> tuple[npt.NDArray[np.int64], FloatArray, npt.NDArray[np.bool_], npt.NDArray[np.bool_],
+                       npt.NDArray[np.int64]]:
     """Optimal assignment of the new eigenvalues to the predictions; per prediction the
     MAC of the match and whether the match is unambiguous: nearer than ``MATCH_RATIO``
     of the distance to the nearest new eigenvalue taken by a differently named mode
@@ -472,7 +473,9 @@ def _assign(pred: ComplexArray, lam: ComplexArray, Vp: ComplexArray, V: ComplexA
     # the eigenvectors must agree where another mode is near; far from every other mode
     # (a pair meeting its own conjugate on the real axis) the eigenvalue alone decides
     far = d_match <= FAR_RATIO * d_next
-    return perm, macs, clear, far
+    # the differently named mode whose new eigenvalue is the nearest competitor
+    rival = owner[np.argmin(D2, axis=1)] if n > 1 else np.arange(n)
+    return perm, macs, clear, far, rival
 
 
 def continue_modes(
@@ -511,12 +514,17 @@ def continue_modes(
     Raises
     ------
     InvalidParameterError
-        A0 and A1 of different shapes, or a start pole that is not an eigenvalue of A0.
+        A0 and A1 of different shapes, a negative ``t_end``, or a start pole that is not
+        an eigenvalue of A0.
+    NotConvergedError
+        The path needed more than ``MAX_STEPS`` steps.
     """
     A0 = np.asarray(A0, dtype=np.float64)
     A1 = np.asarray(A1, dtype=np.float64)
     if A0.shape != A1.shape:
         raise InvalidParameterError(f"A0 {A0.shape} and A1 {A1.shape} differ in shape", field="A1")
+    if not np.isfinite(t_end) or t_end < 0:
+        raise InvalidParameterError(f"the path must end at t >= 0, not {t_end!r}", field="t_end")
     # many small dense eigenvalue solves: one BLAS thread is far faster on a loaded machine
     with blas_threads():
         return _continue(A0, A1, start, t_end, what, radius_rad_s)
@@ -532,7 +540,7 @@ def _continue(A0: FloatArray, A1: FloatArray, start: ModeSet, t_end: float, what
     lam, V = _eig(A0)
     tags = _tags_at_start(lam, V, start, start.n_states or A0.shape[0])
     named = np.array([tg[0] in {m.name for m in start.modes} for tg in tags])
-    t, h = 0.0, min(MAX_STEP, t_end / 16.0) if t_end > 0 else 0.0
+    t, h = 0.0, MAX_STEP * t_end
     lam_prev, h_prev = lam.copy(), 0.0
     steps = refused = 0
     min_mac = 1.0
@@ -542,16 +550,16 @@ def _continue(A0: FloatArray, A1: FloatArray, start: ModeSet, t_end: float, what
         tn = min(t + h, t_end)
         ln, Vn = _eig(A0 + tn * A1)
         pred = lam + (lam - lam_prev) * ((tn - t) / h_prev) if h_prev > 0 else lam
-        perm, macs, clear, far = _assign(pred, ln, V, Vn, tags)
+        perm, macs, clear, far, rival = _assign(pred, ln, V, Vn, tags)
         ok = clear & ((macs >= MAC_MIN) | ~named | far) | ~watched(lam)
-        if not np.all(ok) and (tn - t) > MIN_STEP:
+        if not np.all(ok) and (tn - t) > MIN_STEP * t_end:
             refused += 1
             h = (tn - t) / 2.0
             continue
         if not np.all(ok):
-            bad = {tags[i][0] for i in np.flatnonzero(~ok)}
-            if len(bad) > 1:
-                unresolved.append((tn, tuple(sorted(bad))))
+            # each failing match and the differently named mode it could not be told from
+            bad = {tags[i][0] for i in np.flatnonzero(~ok)} | {tags[int(rival[i])][0] for i in np.flatnonzero(~ok)}
+            unresolved.append((tn, tuple(sorted(bad))))
         mac_path = np.minimum(mac_path, macs)
         if np.any(named):
             min_mac = min(min_mac, float(np.min(macs[named])))
@@ -560,7 +568,7 @@ def _continue(A0: FloatArray, A1: FloatArray, start: ModeSet, t_end: float, what
         V = Vn[:, perm]
         t = tn
         steps += 1
-        h = min(2.0 * h_prev, MAX_STEP * max(t_end, 1e-300))
+        h = min(2.0 * h_prev, MAX_STEP * t_end)
     if t < t_end:
         raise NotConvergedError(f"the mode continuation under {what} did not reach the end in {MAX_STEPS} steps "
                                 f"(stopped at t = {t:.6g})", field="modes")

@@ -184,6 +184,44 @@ def test_names_follow_the_continuation_when_feedback_swaps_dominance(seed: int) 
     np.testing.assert_allclose(m["tool_mode_zeta"], -tool1.real / abs(tool1), rtol=1e-9)
 
 
+@pytest.mark.parametrize("seed", [2000])
+def test_names_follow_the_continuation_when_feedback_swaps_the_frequency_order(seed: int) -> None:
+    """Feedback (stiffness and velocity) that moves the tool mode past the pitching mode in
+    frequency: naming by the nearest frequency would swap them; the names follow the
+    continuation (checked by the independent tracker)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(3000):
+        sys = two_mode_plant(rng)
+        ol = modes.name_by_participation(sys.A, sys.B, outputs_of(sys))
+        if ol.get("tool") is None or ol.get("pitching") is None:
+            continue
+        K = np.array([[rng.normal(0, 3e4), rng.normal(0, 3e4), rng.normal(0, 20.0), rng.normal(0, 8.0)]])
+        Acl = sys.A + sys.B[:, [0]] @ K
+        lam = np.linalg.eigvals(Acl)
+        if np.any(lam.real >= 0) or np.sum(lam.imag > 0) != 2:
+            continue
+        tool0, pitch0 = ol.get("tool").pole, ol.get("pitching").pole  # type: ignore[union-attr]
+        # a cheap pre-filter (the frequency order of the closed-loop pair against the open
+        # loop's can only change if the nearest-frequency match is not a permutation or the
+        # continuation says so); the independent tracker decides
+        cl = modes.closed_loop_modes(sys.A, Acl, ol).modes
+        ct, cp = cl.get("tool"), cl.get("pitching")
+        if ct is None or cp is None or (abs(tool0) > abs(pitch0)) == (ct.omega_n_rad_s > cp.omega_n_rad_s):
+            continue
+        tool1, pitch1 = track(sys.A, Acl - sys.A, [tool0, pitch0], steps=2000)
+        if (abs(tool0) > abs(pitch0)) != (abs(tool1) > abs(pitch1)):
+            break
+    else:
+        pytest.fail("no feedback swapping the frequency order was drawn")
+    m = cutting_metrics(from_model(sys), Controller.static(K))
+    np.testing.assert_allclose(m["tool_mode_frequency_rad_s"], abs(tool1), rtol=1e-9)
+    np.testing.assert_allclose(m["pitching_mode_frequency_rad_s"], abs(pitch1), rtol=1e-9)
+    # the nearest-frequency rule would have called the other mode tool
+    upper_cl = [q for q in lam if q.imag > 0]
+    nearest = min(upper_cl, key=lambda q: abs(abs(q) - abs(tool0)))
+    assert abs(nearest - pitch1) < 1e-9 * abs(pitch1)
+
+
 def test_a_controller_state_is_named_as_such() -> None:
     """A second-order controller with its own lightly damped pair (a notch-like filter at
     900 rad/s) driven by y_t: that pair is a controller mode, not a plant mode."""
