@@ -33,6 +33,8 @@ from app.db.session import make_engine
 BACKENDS = ["sqlite", "postgresql"]
 PG_URL = os.environ.get("HILSTAB_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+# Starlette's TestClient sends "Host: testserver": allowed in tests only (the default is loopback names)
+os.environ.setdefault("HILSTAB_ALLOWED_HOSTS", '["localhost", "127.0.0.1", "::1", "testserver"]')
 
 
 def _table_names() -> list[str]:

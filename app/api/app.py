@@ -21,9 +21,11 @@ from pydantic import BaseModel, Field
 from sqlalchemy import text
 
 import app as app_pkg
+from app.api.auth import make_token_check
 from app.api.deps import require_token
 from app.api.docs_assets import install_docs
 from app.api.errors import ERROR_RESPONSES, ErrorResponse, error_response, install_error_handlers
+from app.api.guard import GuardMiddleware
 from app.api.limits import BodyLimitMiddleware
 from app.api.openapi_doc import install_openapi, operation_id
 from app.api.routers import ROUTERS
@@ -105,6 +107,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_openapi(application)
     install_docs(application, f"{API_PREFIX}/openapi.json")
     application.add_middleware(BodyLimitMiddleware, max_bytes=settings.MAX_UPLOAD_BYTES)
+    # the guard (host, cross-site, token, OPTIONS, heavy budget) runs before any body is read
+    application.add_middleware(GuardMiddleware, settings=settings, router=application.router,
+                               check_token=make_token_check(settings, sessionmaker))
     if settings.CORS_ORIGINS:
         application.add_middleware(
             CORSMiddleware, allow_origins=settings.CORS_ORIGINS, allow_methods=["*"], allow_headers=["*"]

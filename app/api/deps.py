@@ -9,6 +9,8 @@ from typing import Annotated
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 
+from app.api.auth import SCOPE_KEY
+from app.api.guard import CANCEL_KEY
 from app.config import Settings
 from app.domains.errors import UnauthorizedError
 
@@ -27,6 +29,11 @@ def get_session(request: Request) -> Iterator[Session]:
     session: Session = request.app.state.sessionmaker()
     try:
         yield session
+        cancel = request.scope.get(CANCEL_KEY)
+        if cancel is not None and cancel.is_set():
+            # the client went away or was answered 503 (time limit): store nothing
+            session.rollback()
+            return
         session.commit()
     except BaseException:
         session.rollback()
@@ -42,8 +49,8 @@ SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 def require_token(request: Request) -> None:
     """With ``HILSTAB_AUTH_MODE=token``, every ``/api/v1`` call needs ``Authorization: Bearer <token>``."""
     settings: Settings = request.app.state.settings
-    if settings.AUTH_MODE == "none":
-        return
+    if settings.AUTH_MODE == "none" or request.scope.get(SCOPE_KEY) is not None:
+        return  # no auth, or the guard checked the token and its scope before the body was read
     header = request.headers.get("authorization", "")
     scheme, _, token = header.partition(" ")
     if scheme.lower() != "bearer" or not token:

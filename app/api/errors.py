@@ -139,14 +139,25 @@ def install_error_handlers(app: FastAPI) -> None:
         )
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         cause = exc.__cause__
         if isinstance(cause, ServiceError):
             # FastAPI wraps errors raised while reading the body (the size limit) in a 400
             return error_response(cause.status, cause.code, cause.detail, cause.field)
         code = _HTTP_CODES.get(exc.status_code, "HTTPError")
         detail = exc.detail if isinstance(exc.detail, str) else code
-        return error_response(exc.status_code, code, detail, None, getattr(exc, "headers", None))
+        headers = dict(getattr(exc, "headers", None) or {})
+        if exc.status_code == 405:
+            # every method of the path (a GET and a DELETE are separate routes; Starlette names one)
+            from app.api.guard import allowed_methods
+
+            allow = allowed_methods(request.app.router, request.scope)
+            if allow:
+                headers["Allow"] = ", ".join(allow)
+        elif exc.status_code == 400 and isinstance(cause, UnicodeDecodeError | ValueError):
+            # a body that is not UTF-8 (or not text at all): the same answer as invalid JSON
+            return error_response(422, "ValidationError", f"the body is not valid UTF-8 JSON: {cause}", "body")
+        return error_response(exc.status_code, code, detail, None, headers or None)
 
     @app.exception_handler(Exception)
     async def _bug(request: Request, exc: Exception) -> JSONResponse:
