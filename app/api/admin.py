@@ -34,3 +34,37 @@ def seed_database(settings: Settings) -> dict[str, Any]:
         engine.dispose()
     names = [m.name for m in reference_models()]
     return {"created": created, "already_present": [n for n in names if n not in created]}
+
+
+def _token_dict(info: Any) -> dict[str, Any]:
+    def iso(t: Any) -> str | None:
+        return None if t is None else t.isoformat()
+
+    return {"id": info.id, "name": info.name, "scope": info.scope, "created_at": iso(info.created_at),
+            "last_used_at": iso(info.last_used_at), "revoked_at": iso(info.revoked_at)}
+
+
+def token_operation(settings: Settings, action: str, name: str = "", scope: str = "read") -> dict[str, Any]:
+    """``create`` (returns the token once, under ``"token"``), ``list`` or ``revoke`` a scoped API token.
+
+    Raises
+    ------
+    app.domains.errors.ServiceError
+        A taken name (409), an unknown one (404), a bad scope or name (422).
+    app.db.migrate.SchemaBehindError
+        The database is not at the code's schema.
+    """
+    from app.domains.tokens import service as tokens
+
+    engine = make_engine(settings.database_url)
+    try:
+        migrate.check_schema(engine)
+        with make_sessionmaker(engine).begin() as session:
+            if action == "create":
+                info, token = tokens.create(session, name, scope)
+                return {**_token_dict(info), "token": token}
+            if action == "revoke":
+                return _token_dict(tokens.revoke(session, name))
+            return {"tokens": [_token_dict(t) for t in tokens.list_tokens(session)]}
+    finally:
+        engine.dispose()

@@ -1,4 +1,4 @@
-"""``hilstab db upgrade`` and ``hilstab db current``: the schema, through Alembic migrations."""
+"""``hilstab db upgrade|current|backup|restore``: the schema (Alembic migrations) and copies of the database."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from app.cli.settings import load_settings
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("db", help="database schema (upgrade, current)",
+    p = subparsers.add_parser("db", help="database schema and backups (upgrade, current, backup, restore)",
                               description="Manage the database schema (HILSTAB_DATABASE_URL) through the Alembic "
                               "migrations: upgrade runs them, current shows where the database is.")
     sub = p.add_subparsers(dest="db_command", metavar="ACTION", required=True, title="actions")
@@ -26,6 +26,48 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "database is behind (run `hilstab db upgrade`).")
     add_json_flag(cur)
     cur.set_defaults(func=cmd_current)
+    bk = sub.add_parser(
+        "backup", help="copy the database to FILE (SQLite online backup; PostgreSQL: prints the pg_dump command)",
+        description="SQLite: a consistent copy through the online backup API, safe while the server runs. "
+        "PostgreSQL: prints the pg_dump command to run (pg_dump --format=custom --no-owner --file=FILE URL).")
+    bk.add_argument("file", help="the backup file to write (must not exist)")
+    bk.set_defaults(func=cmd_backup)
+    rs = sub.add_parser(
+        "restore", help="replace the database by the backup FILE (stop the server first)",
+        description="SQLite: copies the backup back into the configured database. PostgreSQL: prints the "
+        "pg_restore command (pg_restore --clean --if-exists --no-owner --dbname=URL FILE).")
+    rs.add_argument("file", help="a file written by `hilstab db backup`")
+    rs.set_defaults(func=cmd_restore)
+
+
+def _backup_or_restore(args: argparse.Namespace, restore: bool) -> int:
+    from pathlib import Path
+
+    from app.cli.common import CliError
+    from app.db import backup
+
+    settings = load_settings()
+    url = settings.database_url
+    if not settings.is_sqlite:
+        dump, load = backup.pg_commands(url, args.file)
+        print(load if restore else dump)
+        print("PostgreSQL: run the command above (the server's own pg_dump/pg_restore version)", file=sys.stderr)
+        return EXIT_OK
+    try:
+        pages = (backup.restore if restore else backup.backup)(url, Path(args.file))
+    except backup.BackupError as exc:
+        raise CliError(str(exc)) from None
+    print(f"{'restored' if restore else 'backed up'} {pages} pages {'from' if restore else 'to'} {args.file}",
+          file=sys.stderr)
+    return EXIT_OK
+
+
+def cmd_backup(args: argparse.Namespace) -> int:
+    return _backup_or_restore(args, restore=False)
+
+
+def cmd_restore(args: argparse.Namespace) -> int:
+    return _backup_or_restore(args, restore=True)
 
 
 def cmd_upgrade(args: argparse.Namespace) -> int:

@@ -28,6 +28,7 @@ from app.cli import (
     server,
     stability,
     synthesis,
+    token,
 )
 from app.cli.common import EXIT_USAGE, CliError
 from app.engine.core.errors import EngineError
@@ -45,6 +46,7 @@ COMMANDS: list[ModuleType] = [
     approve,
     files_cli,
     jobs_cli,
+    token,
 ]
 
 

@@ -21,7 +21,26 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--upgrade", action="store_true", help="run pending migrations first")
     p.add_argument("--no-seed", action="store_true", help="do not import the reference models into a new database")
     p.add_argument("--workers", type=int, default=1, help="uvicorn worker processes (default 1)")
+    p.add_argument("--insecure-no-auth", action="store_true",
+                   help="serve a non-loopback address with HILSTAB_AUTH_MODE=none (anyone who can reach it may "
+                   "write); refused without this flag")
     p.set_defaults(func=cmd_serve)
+
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a bind address is reachable from this machine only (127.0.0.0/8, ::1, localhost)."""
+    import ipaddress
+
+    h = host.strip().strip("[]").lower()
+    if h == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(h).is_loopback
+    except ValueError:
+        return False
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -37,6 +56,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if args.no_seed:
         updates["SEED_ON_START"] = False
     settings = load_settings(**updates)
+    if settings.AUTH_MODE == "none" and not is_loopback(args.host) and not args.insecure_no_auth:
+        print(f"hilstab serve: refusing to serve {args.host} without authentication: anyone who can reach it could "
+              "write. Set HILSTAB_AUTH_MODE=token with HILSTAB_API_TOKEN (and `hilstab token create`), list the "
+              "server's names in HILSTAB_ALLOWED_HOSTS, or pass --insecure-no-auth.", file=sys.stderr)
+        return EXIT_USAGE
     # check here too, so that a schema that is behind gives one clear line, not a traceback
     engine = make_engine(settings.database_url)
     try:
