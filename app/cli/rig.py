@@ -41,6 +41,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_json_flag(b)
     b.set_defaults(func=cmd_rig_build)
     register_rig_verbs(verbs)  # rig root-locus, rig pd-optimum
+    from app.cli.rig_calibrate import register_calibrate
+
+    register_calibrate(verbs)  # rig calibrate (issue 13)
 
     r = subparsers.add_parser(
         "reduce", help="reduce a model to the modes inside a frequency radius",

@@ -13,7 +13,7 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 from app.domains.responses import ResponseModel
-from app.domains.validation import JSONObject, Text, no_nul_anywhere
+from app.domains.validation import MAX_ID, JSONObject, Text, no_nul_anywhere
 
 #: A JSON list whose strings contain no NUL (PostgreSQL cannot store U+0000 in JSON).
 JSONList = Annotated[list[Any], AfterValidator(no_nul_anywhere)]
@@ -145,12 +145,21 @@ class ModesRead(ResponseModel):
 class CalibrateRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    targets: JSONObject = Field(
+    targets: JSONObject | None = Field(
+        default=None,
         description='{"natural_frequencies_rad_s": [204, 546] or [{"mode", "value", "weight"}], '
         '"damping_ratios": [...], "mode_shape_points": [{"mode", "position", "value"}]}; modes are numbered as '
-        "in this rig version.")
-    parameters: list[JSONObject] = Field(
-        description='[{"path": "materials.aluminium.E_Pa", "lower": 6.6e10, "upper": 7.7e10}, ...]')
+        "in this rig version. Give targets or measurement_id.")
+    measurement_id: int | None = Field(
+        default=None, ge=1, le=MAX_ID, description="Calibrate to this stored measured FRF instead of modal targets: "
+        "the parameters are fitted to every shared channel, weighted by the measurement's noise (issue 13).")
+    parameters: list[JSONObject | str] = Field(
+        description='[{"path": "materials.aluminium.E_Pa", "lower": 6.6e10, "upper": 7.7e10}, ...]; with '
+        'measurement_id also plain paths ["materials.aluminium.E_Pa", "actuators[0].kd_Ns_per_m"].')
+    bounds: dict[str, list[float]] | None = Field(
+        default=None, description='With measurement_id: {path: [lower, upper]} (SI; default a factor 2 either way).')
+    n_averages: int | None = Field(default=None, ge=1, description="With measurement_id: averages behind a "
+                                   "coherence column.")
     regularisation: float = Field(default=0.0, ge=0.0, description="Pull towards the current values.")
     max_evaluations: int = Field(default=200, ge=1, le=2000, description="Most model builds.")
 
@@ -166,6 +175,13 @@ class FittedParameterRead(ResponseModel):
     at_bound: bool = Field(description="The fitted value sits on a bound.")
     sensitivities: dict[str, float] = Field(
         description="Normalised sensitivity d log(target) / d log(parameter), keyed by target label.")
+    std: float | None = Field(default=None, description="FRF calibration: standard deviation, same unit (null when "
+                              "the data do not determine it).")
+    ci95_low: float | None = Field(default=None, description="FRF calibration: lower end of the 95 % interval.")
+    ci95_high: float | None = Field(default=None, description="FRF calibration: upper end of the 95 % interval.")
+    relative_change: float | None = Field(default=None, description="FRF calibration: value / initial - 1.")
+
+    OMIT_WHEN_UNSET = frozenset({"std", "ci95_low", "ci95_high", "relative_change"})
 
 
 class TargetPosition(ResponseModel):
@@ -200,6 +216,38 @@ class MatchedMode(ResponseModel):
     mac: float = Field(description="Modal assurance criterion (0-1).")
 
 
+class CorrelationRead(ResponseModel):
+    """Correlations of the fitted parameters' estimates."""
+
+    parameters: list[str] = Field(description="Row and column order.")
+    matrix: list[list[float]] = Field(description="Correlation coefficients, in [-1, 1].")
+
+
+class ConfoundedRead(ResponseModel):
+    """Two parameters the data cannot tell apart."""
+
+    parameters: list[str]
+    correlation: float
+
+
+class FrfFitRead(ResponseModel):
+    """How the rig fits the measured FRF before and after the calibration (issue 13)."""
+
+    nrmse_before: float = Field(description="NRMSE of the rig as it was.")
+    nrmse_after: float = Field(description="NRMSE of the calibrated rig.")
+    chi_square_before: float = Field(description="Sum of |residual / sigma|^2 before.")
+    chi_square_after: float
+    n_points: int = Field(description="Complex points compared (all shared channels).")
+    noise_source: str = Field(description="std, coherence or estimated.")
+    noise_scale: float = Field(description="Factor on the covariance (reduced chi-square when the noise was "
+                               "estimated, else 1).")
+    correlation: CorrelationRead
+    confounded: list[ConfoundedRead] = Field(description="Pairs correlated beyond 0.99 (only a combination is "
+                                             "determined, e.g. K_P and k_s).")
+    warnings: list[str]
+    units_check: dict[str, Any] = Field(description="The units check of the rig's model against the measurement.")
+
+
 class CalibrateRead(ResponseModel):
     """The calibrated rig, stored as a new version, and the fit."""
 
@@ -212,6 +260,9 @@ class CalibrateRead(ResponseModel):
     n_evaluations: int = Field(description="Model builds used.")
     converged: bool
     message: str = Field(description="The optimiser's stopping message.")
+    frf_fit: FrfFitRead | None = Field(default=None, description="Calibration from a measured FRF only.")
+
+    OMIT_WHEN_UNSET = frozenset({"frf_fit"})
 
 
 class PresetRead(ResponseModel):

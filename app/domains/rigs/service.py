@@ -146,12 +146,30 @@ def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: S
     """Fit the listed parameters to the targets; store the result as a new version of the rig."""
     row = get_row(session, rig_id)
     desc = checked_description(session, rig_id, settings)
-    result = engine_calibrate(desc, body.targets, body.parameters, regularisation=body.regularisation,
-                              max_evaluations=body.max_evaluations)
+    if body.measurement_id is not None:
+        if body.targets is not None:
+            raise InvalidRequestError("give modal targets or a measurement_id, not both", field="targets")
+        from app.domains.measurements import service as meas_service
+        from app.engine.structure.calibrate import calibrate_frf
+
+        fds = meas_service.to_frequency_data(meas_service.get_row(session, body.measurement_id,
+                                                                  field="measurement_id"))
+        result: Any = calibrate_frf(desc, fds, body.parameters, bounds=body.bounds,
+                                    max_evaluations=body.max_evaluations, n_averages=body.n_averages)
+    else:
+        if body.targets is None:
+            raise InvalidRequestError("give modal targets or a measurement_id", field="targets")
+        if body.bounds is not None or any(isinstance(p, str) for p in body.parameters):
+            raise InvalidRequestError("modal targets take parameters as {path, lower, upper} objects (bounds and "
+                                      "plain paths go with measurement_id)", field="parameters")
+        result = engine_calibrate(desc, body.targets, body.parameters, regularisation=body.regularisation,
+                                  max_evaluations=body.max_evaluations)
     out = plain(result.to_dict())
     new = Rig(lineage=row.lineage, version=repo.next_version(session, row.lineage), name=row.name,
               document=result.rig.to_dict(), description=row.description,
-              meta={"calibrated_from": row.id, "calibration": {k: out[k] for k in ("parameters", "residuals")}})
+              meta={"calibrated_from": row.id, "calibration": {k: out[k] for k in ("parameters", "residuals", "frf_fit")
+                                                               if k in out},
+                    **({"calibrated_to_measurement": body.measurement_id} if body.measurement_id else {})})
     RIGS.add(session, new)
     add_link(session, "rig", new.id, "rig", row.id, relation="calibrated_from")
     return CalibrateRead(rig=read(session, new), previous_rig_id=row.id, **out)

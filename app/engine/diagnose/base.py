@@ -91,6 +91,11 @@ class Kind:
         """The public, unit-named parameters (as reported)."""
         raise NotImplementedError
 
+    def diff_step(self, eff: Effect) -> float:
+        """Relative finite-difference step of the Jacobian in the parameters (scipy's default for
+        exact responses; larger where an evaluation carries its own numerical noise, a rebuild)."""
+        return DEFAULT_DIFF_STEP
+
     def plausibility(self, eff: Effect, sh: Shared) -> str | None:
         """None when the fitted effect is physically plausible, else the reason it is not."""
         return None
@@ -108,6 +113,8 @@ class Kind:
 
 
 KINDS: dict[str, Kind] = {}
+#: scipy's relative step of a forward difference, sqrt(machine epsilon).
+DEFAULT_DIFF_STEP = float(np.sqrt(np.finfo(np.float64).eps))
 
 
 def register(kind: Kind) -> Kind:
@@ -186,11 +193,12 @@ def fit_effects(
     if x0.size == 0:
         chi = chi_square(sh.Gm - base.response(sh.G0), sh.sigma)
         return Fit(tuple(free), chi, None, True, "nothing to fit")
-    los, his = [], []
+    los, his, steps = [], [], []
     for k, e in zip(kinds, free, strict=True):
         lo, hi = k.bounds(e, sh)
         los.append(lo)
         his.append(hi)
+        steps.append(np.full(len(e.theta), k.diff_step(e)))
     lo = np.concatenate(los)
     hi = np.concatenate(his)
     span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
@@ -210,17 +218,27 @@ def fit_effects(
         return normalised_residual(p.response(sh.G0), sh)
 
     with np.errstate(all="ignore"):
-        res = least_squares(fun, x0, bounds=(lo, hi), x_scale="jac", max_nfev=max_nfev, method="trf")
+        res = least_squares(fun, x0, bounds=(lo, hi), x_scale="jac", max_nfev=max_nfev, method="trf",
+                            diff_step=np.concatenate(steps))
     x = res.x
     fitted = tuple(e.with_theta(th.tolist()) for e, th in zip(free, split(x), strict=True))
     chi = float(np.sum(res.fun**2))
     cov: FloatArray | None
     try:
-        J = np.asarray(res.jac)
-        cov = np.linalg.pinv(J.T @ J, rcond=1e-12)
+        cov = gauss_newton_covariance(np.asarray(res.jac))
     except (np.linalg.LinAlgError, ValueError):
         cov = None
     return Fit(fitted, chi, cov, bool(res.success), str(res.message))
+
+
+def gauss_newton_covariance(J: FloatArray) -> FloatArray:
+    """``(J^T J)^+`` computed on the column-equilibrated Jacobian, so that parameters of very different
+    scales (a delay in s beside a modulus in Pa) keep their variances: a pseudo-inverse of the raw
+    ``J^T J`` would drop the small-curvature direction as rank deficiency (a 1e-28 eigenvalue ratio)."""
+    d = np.sqrt(np.sum(J * J, axis=0))
+    d = np.where(d > 0, d, 1.0)
+    Js = J / d
+    return np.linalg.pinv(Js.T @ Js, rcond=1e-12) / np.outer(d, d)
 
 
 def public_confidence(eff: Effect, cov: FloatArray | None, scale: float = 1.0) -> dict[str, Any]:

@@ -521,3 +521,213 @@ class _Objective:
             with np.errstate(divide="ignore", invalid="ignore"):
                 sens[:, k] = np.where(q != 0, dq * x[k] / q, 0.0)
         return sens
+
+
+# ---------------------------------------------------------------------------------------
+# calibration from a measured frequency response (issue 13)
+
+#: Default bounds of an FRF-calibrated parameter: a factor 2 either way of its current value.
+FRF_BOUND_FACTOR = 2.0
+#: Parameters whose estimates correlate beyond this cannot be told apart by the data.
+CONFOUNDED_CORRELATION = 0.99
+#: Step in log(parameter) of the finite-difference Jacobian (a rebuild carries ~1e-7 relative
+#: numerical noise; see app.engine.diagnose.physical).
+FRF_LOG_STEP = 1e-5
+
+
+@dataclass(frozen=True)
+class FrfCalibrationResult:
+    """The rig with parameters fitted to a measured FRF, and the fit report."""
+
+    rig: RigDescription
+    paths: tuple[str, ...]
+    initial: tuple[float, ...]
+    values: tuple[float, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+    std: tuple[float, ...]
+    correlation: tuple[tuple[float, ...], ...]
+    nrmse_before: float
+    nrmse_after: float
+    chi_square_before: float
+    chi_square_after: float
+    n_points: int
+    noise_source: str
+    noise_scale: float
+    n_evaluations: int
+    converged: bool
+    message: str
+    confounded: tuple[tuple[str, str, float], ...]
+    units_check: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        params = []
+        for k, p in enumerate(self.paths):
+            v, sd = self.values[k], self.std[k]
+            at = bool(np.isclose(v, self.lower[k], rtol=1e-9, atol=0) or np.isclose(v, self.upper[k], rtol=1e-9, atol=0))
+            params.append({"path": p, "initial": self.initial[k], "value": v, "lower": self.lower[k],
+                           "upper": self.upper[k], "at_bound": at, "sensitivities": {},
+                           "std": _finite(sd), "ci95_low": _finite(v - 1.96 * sd), "ci95_high": _finite(v + 1.96 * sd),
+                           "relative_change": v / self.initial[k] - 1.0})
+        warnings = [f"{a} and {b} are confounded by the data (correlation {c:+.4f}): only a combination of them is "
+                    "determined; fix one of them" for a, b, c in self.confounded]
+        return {
+            "parameters": params, "residuals": [], "matched_modes": [],
+            "cost": 0.5 * self.chi_square_after, "n_evaluations": self.n_evaluations, "converged": self.converged,
+            "message": self.message,
+            "frf_fit": {
+                "nrmse_before": self.nrmse_before, "nrmse_after": self.nrmse_after,
+                "chi_square_before": self.chi_square_before, "chi_square_after": self.chi_square_after,
+                "n_points": self.n_points, "noise_source": self.noise_source, "noise_scale": self.noise_scale,
+                "correlation": {"parameters": list(self.paths), "matrix": [list(r) for r in self.correlation]},
+                "confounded": [{"parameters": [a, b], "correlation": c} for a, b, c in self.confounded],
+                "warnings": warnings, "units_check": dict(self.units_check),
+            },
+        }
+
+
+def _frf_parameters(desc: RigDescription, parameters: Any, bounds: Any) -> list[Parameter]:
+    """Paths (strings, or {"path", "lower", "upper"} objects) and optional bounds {path: [lower, upper]}."""
+    if not isinstance(parameters, (list, tuple)) or not parameters:
+        raise InvalidParameterError("parameters must be a non-empty list of rig parameter paths", field="parameters")
+    if bounds is not None and not isinstance(bounds, Mapping):
+        raise InvalidParameterError('bounds must be an object {"path": [lower, upper]}', field="bounds")
+    raw = []
+    for k, p in enumerate(parameters):
+        if isinstance(p, Mapping):
+            raw.append(dict(p))
+            continue
+        if not isinstance(p, str):
+            raise InvalidParameterError(f"parameters[{k}] must be a JSON path string", field=f"parameters[{k}]")
+        try:
+            v0 = float(get_parameter(desc, p))
+        except EngineError as exc:
+            raise InvalidParameterError(f"parameters[{k}]: {exc.detail}", field=f"parameters[{k}]") from None
+        b = (bounds or {}).get(p)
+        if b is None:
+            lo, hi = sorted((v0 / FRF_BOUND_FACTOR, v0 * FRF_BOUND_FACTOR))
+        elif isinstance(b, (list, tuple)) and len(b) == 2:
+            lo, hi = b
+        else:
+            raise InvalidParameterError(f"bounds[{p!r}] must be [lower, upper]", field=f"bounds.{p}")
+        raw.append({"path": p, "lower": lo, "upper": hi})
+    unknown = sorted(set(bounds or {}) - {r["path"] for r in raw})
+    if unknown:
+        raise InvalidParameterError(f"bounds name parameters not fitted: {unknown}", field="bounds")
+    ps = parse_parameters(desc, raw)
+    for k, p in enumerate(ps):
+        if not p.lower > 0:
+            raise InvalidParameterError(f"{p.path}: an FRF calibration fits positive parameters (log scale); "
+                                        f"its lower bound is {p.lower:g}", field=f"parameters[{k}]")
+    return ps
+
+
+def calibrate_frf(
+    desc: RigDescription,
+    measurements: Any,
+    parameters: Any,
+    bounds: Any = None,
+    max_evaluations: int = 200,
+    n_averages: int | None = None,
+) -> FrfCalibrationResult:
+    """Fit rig parameters to a measured frequency response, weighted by its noise.
+
+    The residual of every shared channel and point, ``sqrt(2) (G_meas - G(p)) / sigma``,
+    with ``sigma`` from the measurement's std column (or coherence and ``n_averages``, or
+    estimated from the data's roughness: :func:`app.engine.diagnose.residual.build_shared`),
+    is minimised over ``log p`` by bounded trust-region least squares, each evaluation a
+    rebuild of the rig (eq. 5.9). The covariance of the estimates is the Gauss-Newton
+    ``(J^T J)^-1`` (scaled by the reduced chi-square when the noise was estimated), from which
+    the 95 % intervals and the correlations follow; pairs correlated beyond
+    :data:`CONFOUNDED_CORRELATION` are named (K_P and k_s enter the loop only as K_P - k_s).
+
+    Parameters
+    ----------
+    desc
+        The starting rig.
+    measurements
+        One FrequencyData per excitation level, in its declared units.
+    parameters
+        JSON paths (``"actuators[0].ks_N_per_m"``), or ``{"path", "lower", "upper"}`` objects.
+    bounds
+        ``{path: [lower, upper]}`` (SI); default a factor :data:`FRF_BOUND_FACTOR` either way.
+    max_evaluations
+        Upper limit of rig builds of the optimiser.
+    n_averages
+        Averages behind a coherence column.
+
+    Raises
+    ------
+    InvalidParameterError
+        Bad paths or bounds, a measurement sharing no channel with the rig's model, or units that
+        disagree with the model's (the units check's message names the likely units).
+    NotConvergedError
+        When the optimiser stops at its evaluation limit.
+    """
+    from app.engine.diagnose.base import gauss_newton_covariance
+    from app.engine.diagnose.residual import (
+        build_shared,
+        chi_square,
+        error_figures,
+        model_response_flat,
+    )
+    from app.engine.identification.units_check import units_check
+
+    ps = _frf_parameters(desc, parameters, bounds)
+    fds = list(measurements)
+    base = build_rig(desc).model
+    sh = build_shared(base, fds, n_averages)
+    uc = units_check(base, fds)
+    if not uc.consistent:
+        raise InvalidParameterError(uc.message, field="measurement_id")
+    v0 = np.array([p.initial for p in ps])
+    lo = np.log(np.array([p.lower for p in ps]) / v0)
+    hi = np.log(np.array([p.upper for p in ps]) / v0)
+    channels = list(sh.channels)
+    n_builds = [0]
+
+    def response(x: FloatArray) -> np.ndarray:
+        n_builds[0] += 1
+        rig = with_parameters(desc, {p.path: float(v) for p, v in zip(ps, v0 * np.exp(x), strict=True)})
+        return sh.factor * model_response_flat(build_rig(rig).model, fds, channels)
+
+    def fun(x: FloatArray) -> FloatArray:
+        r = (sh.Gm - response(x)) / sh.sigma
+        return np.sqrt(2.0) * np.concatenate([r.real, r.imag])
+
+    try:
+        sol = scipy.optimize.least_squares(fun, np.zeros(len(ps)), bounds=(lo, hi), diff_step=FRF_LOG_STEP, ftol=1e-10,
+                                           max_nfev=max_evaluations, method="trf", x_scale="jac")
+    except EngineError as exc:
+        raise InvalidParameterError(
+            f"a trial parameter set made the rig invalid ({exc.detail}); narrow the bounds", field="parameters"
+        ) from None
+    if sol.status == 0:
+        raise NotConvergedError(f"calibration did not converge in {max_evaluations} model evaluations",
+                                field="parameters")
+    x = np.clip(sol.x, lo, hi)
+    values = v0 * np.exp(x)
+    chi0 = chi_square(sh.Gm - sh.G0, sh.sigma)
+    chi1 = float(np.sum(sol.fun**2))
+    dof = max(2 * sh.n - len(ps), 1)
+    scale = max(1.0, chi1 / dof) if sh.noise.source == "estimated" else 1.0
+    cov_log = gauss_newton_covariance(np.asarray(sol.jac)) * scale
+    sd_log = np.sqrt(np.clip(np.diag(cov_log), 0.0, None))
+    std = values * sd_log  # delta method: d p = p d log p
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov_log / np.outer(sd_log, sd_log)
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    confounded = tuple((ps[a].path, ps[b].path, float(corr[a, b])) for a in range(len(ps)) for b in range(a + 1, len(ps))
+                       if abs(corr[a, b]) > CONFOUNDED_CORRELATION)
+    G1 = sh.factor * model_response_flat(
+        build_rig(with_parameters(desc, {p.path: float(v) for p, v in zip(ps, values, strict=True)})).model,
+        fds, channels)
+    rig = with_parameters(desc, {p.path: float(v) for p, v in zip(ps, values, strict=True)})
+    return FrfCalibrationResult(
+        rig, tuple(p.path for p in ps), tuple(float(v) for v in v0), tuple(float(v) for v in values),
+        tuple(p.lower for p in ps), tuple(p.upper for p in ps), tuple(float(s) for s in std),
+        tuple(tuple(float(c) for c in row) for row in corr),
+        float(error_figures(sh, sh.G0)["nrmse"]), float(error_figures(sh, G1)["nrmse"]), float(chi0), chi1,
+        sh.n, sh.noise.source, float(scale), n_builds[0], bool(sol.status > 0), str(sol.message), confounded,
+        uc.to_dict(),
+    )
