@@ -3,6 +3,8 @@
 One pure-ASGI middleware, outermost, so that nothing here reads a body:
 
 1. **Host** must be in ``HILSTAB_ALLOWED_HOSTS`` (DNS rebinding): else 400 ``InvalidHost``.
+   A NUL character in the path or a query parameter is a 422 naming it (PostgreSQL refuses
+   it, SQLite cuts the string there: one answer on both).
 2. **Cross-site writes**: an unsafe method (POST, PUT, PATCH, DELETE) whose ``Origin`` is
    another origin, or whose ``Sec-Fetch-Site`` is ``cross-site``, is refused with 403
    ``CrossSiteRequest`` unless the origin is in ``HILSTAB_CORS_ORIGINS``. A browser form post
@@ -30,7 +32,7 @@ import json
 import threading
 from collections.abc import Awaitable, Callable
 from typing import Any
-from urllib.parse import urlsplit
+from urllib.parse import parse_qsl, urlsplit
 
 import anyio
 from starlette.routing import Router
@@ -114,6 +116,19 @@ def cross_site(scope: Scope, headers: dict[str, str], trusted: list[str]) -> str
     return None
 
 
+def nul_parameter(scope: Scope) -> str | None:
+    """The query parameter (or ``"path"``) that holds a NUL character, if any."""
+    if "\x00" in scope.get("path", ""):
+        return "path"
+    raw = scope.get("query_string") or b""
+    if b"%00" not in raw and b"\x00" not in raw:
+        return None
+    for key, value in parse_qsl(raw.decode("latin-1"), keep_blank_values=True):
+        if "\x00" in key or "\x00" in value:
+            return key.replace("\x00", "") or "query"
+    return None
+
+
 def _leaf_routes(routes: Any) -> Any:
     """The routes with a path pattern and methods (included routers expanded)."""
     for route in routes:
@@ -175,6 +190,12 @@ class GuardMiddleware:
         if not host_allowed(headers.get("host", ""), s.ALLOWED_HOSTS):
             await send_error(send, 400, "InvalidHost",
                              "the Host header names a host this server does not serve (HILSTAB_ALLOWED_HOSTS)", "Host")
+            return
+        nul = nul_parameter(scope)
+        if nul is not None:
+            # PostgreSQL cannot hold or compare a NUL character; SQLite stops strings at it: one answer for both
+            await send_error(send, 422, "ValidationError",
+                             f"{nul}: a NUL character (%00) is not allowed in a parameter", nul)
             return
         if method in UNSAFE_METHODS:
             why = cross_site(scope, headers, s.CORS_ORIGINS)

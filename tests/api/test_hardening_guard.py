@@ -206,3 +206,17 @@ def test_heavy_cap_time_limit_and_cancellation() -> None:
         assert status == 201 and not seen[-1].is_set()
 
     anyio.run(scenario)
+
+
+def test_the_same_answers_on_both_databases(client: TestClient) -> None:
+    client.post("/api/v1/models", json={"name": "m", "A": [[-1]], "B": [[1]], "C": [[1]], "D": [[0]]})
+    for path, field in (("/api/v1/models?name_contains=%00", "name_contains"), ("/api/v1/models?name=a%00b", "name"),
+                        ("/api/v1/measurements?name_contains=%00", "name_contains"),
+                        ("/api/v1/shared-sessions/%00abc", "path")):
+        r = client.get(path)
+        assert r.status_code == 422, (path, r.text)
+        _shape(r.json())
+        assert r.json()["field"] == field
+    r = client.get("/api/v1/controllers/99999999999")
+    assert r.status_code == 422 and r.json()["field"] == "controller_id"
+    assert client.get("/api/v1/models?name_contains=m").json()["total"] == 1
