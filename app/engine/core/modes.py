@@ -208,7 +208,8 @@ def _eig(A: npt.ArrayLike) -> tuple[ComplexArray, ComplexArray]:
         raise InvalidParameterError(f"A must be square, got shape {A.shape}", field="A")
     if not np.all(np.isfinite(A)):
         raise InvalidParameterError("A has entries that are not finite", field="A")
-    lam, V = np.linalg.eig(A)
+    with blas_threads():  # one thread: several times faster for these sizes on a shared machine
+        lam, V = np.linalg.eig(A)
     V = V / np.linalg.norm(V, axis=0, keepdims=True)
     return lam.astype(np.complex128), V.astype(np.complex128)
 
@@ -273,10 +274,11 @@ def name_by_participation(
     C = np.array([np.asarray(outputs[k], dtype=np.float64).reshape(-1) for k in names]).reshape(len(names), lam.size)
     osc = _oscillating(lam)
     # left eigenvectors: the rows of V^-1 (the rank-one residue (C v_k)(w_k^T B))
-    try:
-        W = np.linalg.inv(V)
-    except np.linalg.LinAlgError:
-        W = np.linalg.pinv(V)
+    with blas_threads():
+        try:
+            W = np.linalg.inv(V)
+        except np.linalg.LinAlgError:
+            W = np.linalg.pinv(V)
     Y = C @ V[:, osc]
     Uin = np.linalg.norm(W[osc] @ Bm, axis=1)
     base = [NamedMode(_ordered_name(k + 1), complex(lam[j]), "named", RULE_ORDER, None,
