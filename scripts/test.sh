@@ -37,6 +37,10 @@ echo "== mypy app/engine" >&2
 echo "== import-linter (the engine imports no web, database or settings code)" >&2
 "$VENV/bin/lint-imports"
 echo "== pytest" >&2
+# One BLAS thread for the tests (the server's default too, HILSTAB_BLAS_THREADS=1): the suite is
+# many small factorisations, where a second OpenBLAS thread was 5-35x slower on this 2-core kind
+# of machine under load; live servers the tests start inherit it. Set it yourself to override.
+export OPENBLAS_NUM_THREADS="${OPENBLAS_NUM_THREADS:-1}"
 status=0
 "$VENV/bin/python" -m pytest -q "$@" || status=$?
 if [ "$status" -eq 5 ]; then
