@@ -13,6 +13,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any, Generic, TypeVar
 
 from sqlalchemy import ColumnElement, Select, func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import InstrumentedAttribute, Session, load_only
 
 from app.db.base import Base
@@ -111,6 +112,26 @@ class Repository(Generic[RowT]):
     def unique_name(self, session: Session, base: str) -> str:
         """``base``, or ``base (2)``... whichever is free, within the name column's length."""
         return unique_name(base, lambda n: self.name_taken(session, n), self.name_length)
+
+    def add_unique(self, session: Session, row: RowT, base: str, attempts: int = 16) -> RowT:
+        """Insert ``row`` under ``base`` or the first free ``base (k)``, atomically.
+
+        The free name is chosen, then inserted in a savepoint; when a concurrent
+        transaction took that name meanwhile (the unique constraint fires), the savepoint
+        is rolled back and the next free name is tried. A server-chosen name is therefore
+        never a 409 (16 identical unnamed requests at once get 16 names).
+        """
+        for _ in range(attempts):
+            row.name = self.unique_name(session, base)  # type: ignore[attr-defined]
+            try:
+                with session.begin_nested():
+                    session.add(row)
+                    session.flush()
+                return row
+            except IntegrityError:
+                if not self.name_taken(session, row.name):  # type: ignore[attr-defined]
+                    raise  # another constraint: not a name race
+        raise ConflictError(f"no free name like {base!r} after {attempts} attempts; give a name", field="name")
 
     def check_name_free(self, session: Session, name: str) -> None:
         """409 naming ``name`` when a row of this kind already has it."""

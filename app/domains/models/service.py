@@ -95,9 +95,7 @@ def store_model(
         raise ValueError(f"unknown model source {source!r}; add it to MODEL_SOURCES")
     if parent_id is not None:
         get_row(session, parent_id)
-    if make_unique:
-        name = unique_name(session, name)
-    else:
+    if not make_unique:
         MODELS.check_name_free(session, name)
     n, m, p = sys.n_states, len(sys.inputs), len(sys.outputs)
     row = Model(
@@ -107,6 +105,8 @@ def store_model(
         units=dict(sys.units), description=description, meta=dict(meta or {}),
         parent_id=parent_id, rig_id=rig_id, measurement_id=measurement_id,
     )
+    if make_unique:
+        return MODELS.add_unique(session, row, name)  # atomic: a concurrent taker of the name is retried
     return MODELS.add(session, row)
 
 

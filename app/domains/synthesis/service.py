@@ -42,7 +42,7 @@ def _store(session: Session, out: dict[str, Any], res: Any, model_id: int | None
         CONTROLLERS.check_name_free(session, body.name)
         name = body.name
     else:
-        name = CONTROLLERS.unique_name(session, f"{body.method} {what}")
+        name = f"{body.method} {what}"  # a base: add_unique below allocates the free name atomically
     c = res.controller
     static = res.K is not None
     row = Controller(
@@ -53,7 +53,7 @@ def _store(session: Session, out: dict[str, Any], res: Any, model_id: int | None
         description=f"{body.method} {res.structure.replace('_', ' ')} design, verified "
         f"(bound {out['bound']}, achieved {out['achieved']})",
     )
-    return CONTROLLERS.add(session, row)
+    return CONTROLLERS.add(session, row) if body.name is not None else CONTROLLERS.add_unique(session, row, name)
 
 
 def check_budget(settings: Settings | None, plant: GeneralizedPlant | SynthesisCost, method: str, field: str) -> None:
