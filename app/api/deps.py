@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from app.api.auth import SCOPE_KEY
 from app.api.guard import CANCEL_KEY
 from app.config import Settings
+from app.db.session import RELEASABLE
 from app.domains.errors import UnauthorizedError
 
 
@@ -27,6 +28,7 @@ def get_session(request: Request) -> Iterator[Session]:
     commit becomes an error answer rather than a 201 for data that was never stored.
     """
     session: Session = request.app.state.sessionmaker()
+    session.info[RELEASABLE] = True  # no connection held while an analysis computes (release_connection)
     try:
         yield session
         cancel = request.scope.get(CANCEL_KEY)

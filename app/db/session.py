@@ -43,4 +43,42 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
 
 def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
     """Sessions that do not expire objects on commit (responses are built after commit)."""
-    return sessionmaker(bind=engine, expire_on_commit=False, autoflush=True)
+    maker = sessionmaker(bind=engine, expire_on_commit=False, autoflush=True)
+
+    @event.listens_for(maker, "after_flush")
+    def _wrote(session: Session, _ctx: Any) -> None:
+        session.info["wrote"] = True
+
+    @event.listens_for(maker, "after_transaction_end")
+    def _ended(session: Session, transaction: Any) -> None:
+        if transaction.parent is None:
+            session.info.pop("wrote", None)
+
+    return maker
+
+
+#: ``session.info`` key: the session may end its read transaction early (a request's session).
+RELEASABLE = "releasable"
+
+
+def release_connection(session: Session) -> bool:
+    """Before a long computation: end the session's read-only transaction, returning its pooled connection.
+
+    Only for a session marked ``session.info["releasable"] = True`` (the request sessions
+    of :func:`app.api.deps.get_session`) that has written nothing yet and is not inside a
+    savepoint: the objects loaded stay usable (``expire_on_commit=False``) and the store
+    after the computation runs in a new, short transaction. Elsewhere (``with
+    sessionmaker.begin()`` blocks: jobs, the CLI) it does nothing.
+
+    Returns
+    -------
+    bool
+        Whether the connection was released.
+    """
+    if not session.info.get(RELEASABLE) or session.info.get("wrote") or session.in_nested_transaction():
+        return False
+    if session.new or session.dirty or session.deleted:
+        return False
+    if session.in_transaction():
+        session.commit()
+    return True

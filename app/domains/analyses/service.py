@@ -34,6 +34,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.db.session import release_connection
 from app.db.tables import AnalysisResult
 from app.domains.analyses import repository as repo
 from app.domains.analyses.repository import ANALYSES
@@ -116,6 +117,7 @@ def cached_analysis(
     existing = repo.find(session, kind, h)
     if existing is not None:
         return _stored(existing, cached=True)
+    release_connection(session)  # the inputs are loaded: no pooled connection held while computing
     start = time.perf_counter()
     raw = compute()
     duration_ms = (time.perf_counter() - start) * 1e3

@@ -9,6 +9,7 @@ from __future__ import annotations
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.db.session import release_connection
 from app.domains.errors import InvalidRequestError
 from app.domains.identification.schemas import (
     CompareRead,
@@ -44,6 +45,7 @@ def identify(session: Session, measurement_id: int, body: IdentifyRequest, setti
         if body.max_order is not None:
             raise InvalidRequestError("max_order applies only to order 'auto'", field="max_order")
         max_order = limit
+    release_connection(session)  # the measurement is loaded: no pooled connection held while fitting
     result = engine_identify(
         fd, body.order, outputs=body.outputs, inputs=body.inputs, omega_min_rad_s=body.omega_min_rad_s,
         omega_max_rad_s=body.omega_max_rad_s, weighting=body.weighting, state_form=body.state_form,

@@ -9,6 +9,7 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db.arrays import pack, unpack
+from app.db.session import release_connection
 from app.db.tables import Controller
 from app.domains import budget
 from app.domains.errors import PayloadTooLargeError
@@ -80,6 +81,7 @@ def synthesize_for_model(session: Session, model_id: int, body: ModelSynthesizeR
     sys = to_state_space(mrow)
     plant = from_model(sys, body.roles, body.weights)
     check_budget(settings, plant, body.method, "model_id")
+    release_connection(session)  # the model is loaded: no pooled connection held during the LMIs
     out, res = _design(plant, body)
     row = _store(session, out, res, model_id, body, f"for model {model_id}")
     return SynthesisRead.model_validate({"controller_id": row.id, "model_id": model_id, **out})
