@@ -24,7 +24,7 @@ def main(argv: list[str]) -> int:
         print(__doc__, file=sys.stderr)
         return 2
     names = open(argv[0]).read().split()
-    args = ["-q", "-x", "-p", "no:cacheprovider", "--no-header", *argv[1:]]
+    args = ["-q", "-x", "-p", "no:cacheprovider", "--no-header", "--timeout=120", *argv[1:]]
     set_mutant_under_test("")
     with contextlib.redirect_stdout(io.StringIO()):
         rc = int(pytest.main(args))

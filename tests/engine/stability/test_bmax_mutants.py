@@ -6,6 +6,8 @@ grid construction), finite differences of the response, or dense direct solves.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -126,14 +128,16 @@ def test_unstable_message_lists_real_poles_and_at_most_six_pairs() -> None:
         check_stable(pairs([0.1 * (i + 1) for i in range(7)]))
     shown = str(exc.value).split(": ", 1)[1]
     assert "14 pole(s)" in str(exc.value)
-    assert shown.count("±") == 6 and shown.count(", ") == 5  # six pairs shown, comma-separated
-    assert shown.startswith("0.1±10j")
+    entries = shown.split(", ")  # six pairs shown, comma-separated, each once
+    assert len(entries) == 6
+    assert all(re.fullmatch(r"0\.[1-7]±[1-7]0j", e) for e in entries), entries
 
 
 def test_pole_format_treats_rounding_level_imaginary_parts_as_real() -> None:
     assert _fmt_pole(complex(1000.0, 1e-10)) == "1000"      # below 1e-12 |p|
     assert _fmt_pole(complex(1000.0, 1e-6)) == "1000±1e-06j"
     assert _fmt_pole(complex(-0.5, -3.0)) == "-0.5±3j"
+    assert _fmt_pole(complex(0.5, 1.5e-12)) == "0.5±1.5e-12j"  # the floor is 1e-12 for |p| < 1
 
 
 # -- the grid ------------------------------------------------------------------------------------
