@@ -18,7 +18,7 @@ import urllib.error
 import urllib.request
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.cli.common import (
     EXIT_CHECK_FAILED,
@@ -28,11 +28,12 @@ from app.cli.common import (
     read_json,
     read_text,
 )
-from app.engine.approval.checks import ControllerSpec, Subject, evaluate, measurement_units
-from app.engine.approval.policy import Policy, PolicyError, parse_policy_toml
-from app.engine.approval.report import render_junit, render_markdown, render_table
 from app.engine.core.errors import EngineError
 from app.engine.core.statespace import StateSpace
+
+if TYPE_CHECKING:  # the approval engine (scipy.stats, the diagnosis) is imported when a policy runs
+    from app.engine.approval.checks import Subject
+    from app.engine.approval.policy import Policy
 
 #: Model file keys the engine reads (as app.cli.common.MODEL_KEYS) plus ``meta``.
 _MODEL_KEYS = ("A", "B", "C", "D", "inputs", "outputs", "units", "states")
@@ -60,6 +61,8 @@ def _resolve(base: Path, name: str) -> str:
 
 
 def _load(role: str, path: str, what: str) -> Any:
+    from app.engine.approval.policy import PolicyError
+
     try:
         return read_json(path)
     except CliError as exc:
@@ -67,6 +70,8 @@ def _load(role: str, path: str, what: str) -> Any:
 
 
 def _model(role: str, base: Path, name: str) -> tuple[StateSpace, dict[str, Any]]:
+    from app.engine.approval.policy import PolicyError
+
     data = _load(role, _resolve(base, name), name)
     if not isinstance(data, Mapping):
         raise PolicyError(f"subject.{role}", f"{name}: a model file holds a JSON object with A, B, C")
@@ -80,6 +85,9 @@ def _model(role: str, base: Path, name: str) -> tuple[StateSpace, dict[str, Any]
 
 def load_local_subject(policy: Policy, policy_path: Path) -> Subject:
     """Read the files ``[subject]`` names; a missing or invalid file is a PolicyError naming the key."""
+    from app.engine.approval.checks import ControllerSpec, Subject, measurement_units
+    from app.engine.approval.policy import PolicyError
+
     base = policy_path.parent
     files = policy.subject.files
     model, meta = _model("model", base, files["model"])
@@ -116,12 +124,16 @@ def load_local_subject(policy: Policy, policy_path: Path) -> Subject:
 
 
 def run_local(policy: Policy, policy_path: Path) -> dict[str, Any]:
+    from app.engine.approval.checks import evaluate
+
     subject = load_local_subject(policy, policy_path)
     return evaluate(policy, subject).to_dict()
 
 
 def run_server(policy: Policy, url: str, token: str | None) -> dict[str, Any]:
     """POST the policy and the subject ids; the server evaluates and stores the approval."""
+    from app.engine.approval.policy import PolicyError
+
     ids = policy.subject.ids
     if "model_id" not in ids:
         raise PolicyError("subject.model_id", "missing; with --server name the stored model (model_id = 3)")
@@ -156,6 +168,9 @@ def _write(path: str, text: str) -> None:
 
 
 def cmd_approve(args: argparse.Namespace) -> int:
+    from app.engine.approval.policy import parse_policy_toml
+    from app.engine.approval.report import render_junit, render_markdown, render_table
+
     policy_path = Path(args.policy)
     text = read_text(args.policy)
     t0 = time.perf_counter()

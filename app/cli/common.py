@@ -9,9 +9,10 @@ was asked to make failed, :data:`EXIT_USAGE` (2) bad usage or bad input (raise
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,48 @@ MODEL_KEYS = ("A", "B", "C", "D", "inputs", "outputs", "units", "states")
 
 class CliError(Exception):
     """Bad usage or bad input: printed on stderr, exit code 2."""
+
+
+class LazyChoices(Sequence[str]):
+    """An option's ``choices`` read from an engine module the first time argparse looks at them.
+
+    Building the parser then does not import the module (cvxpy, scipy.stats, ...): only
+    checking a value, printing the verb's help or usage, or an error does. Give the option a
+    ``metavar`` (without one, ``add_argument`` reads the choices to build the usage) and write
+    the list in the help text as ``%(choices)s`` (argparse joins it with ", " when printing).
+
+    Parameters
+    ----------
+    module : str
+        Dotted module name, e.g. ``"app.engine.synthesis"``.
+    name : str
+        The module attribute holding the names (a sequence of str).
+    """
+
+    def __init__(self, module: str, name: str) -> None:
+        self._module = module
+        self._name = name
+        self._values: tuple[str, ...] | None = None
+
+    def _load(self) -> tuple[str, ...]:
+        if self._values is None:
+            self._values = tuple(getattr(importlib.import_module(self._module), self._name))
+        return self._values
+
+    def __getitem__(self, index: Any) -> Any:
+        return self._load()[index]
+
+    def __len__(self) -> int:
+        return len(self._load())
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._load())
+
+    def __contains__(self, value: object) -> bool:
+        return value in self._load()
+
+    def __repr__(self) -> str:
+        return f"LazyChoices({self._module}.{self._name})"
 
 
 def read_text(path: str) -> str:

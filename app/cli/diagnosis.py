@@ -21,6 +21,7 @@ from app.cli import figures
 from app.cli.common import (
     EXIT_OK,
     CliError,
+    LazyChoices,
     add_json_flag,
     add_measurement_options,
     emit,
@@ -31,8 +32,10 @@ from app.cli.common import (
 )
 from app.cli.identification import units_option
 from app.engine.core.statespace import StateSpace
-from app.engine.diagnose import ALL_KINDS, diagnose
 from app.engine.structure.rig import RigDescription, build_rig, list_presets
+
+#: The effect kinds, read from the diagnosis engine (scipy.stats, ...) only when argparse needs them.
+ALL_KINDS = LazyChoices("app.engine.diagnose", "ALL_KINDS")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -55,7 +58,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--units", type=units_option, help="units of the measurement file's numbers, JSON, e.g. "
                    '{"length": "mm"} (default: the units in a JSON file, else m and N)')
     p.add_argument("--effects", nargs="+", choices=ALL_KINDS, metavar="KIND",
-                   help=f"effect kinds to consider (all by default): {', '.join(ALL_KINDS)}")
+                   help="effect kinds to consider (all by default): %(choices)s")
     p.add_argument("--max-effects", type=int, help="most effects to accept (default 4)")
     p.add_argument("--n-averages", type=int, help="averages behind a coherence column")
     p.add_argument("--pade-order", type=int, default=4, help="Pade order of each delay in the augmented model")
@@ -83,6 +86,8 @@ def _sources(args: argparse.Namespace) -> tuple[StateSpace, RigDescription | Non
 
 
 def diagnose_files(args: argparse.Namespace) -> dict[str, Any]:
+    from app.engine.diagnose import diagnose
+
     sys_, rig = _sources(args)
     args.model_system = sys_
     fds = load_measurement_file(args.measurement, args.units, args)

@@ -37,8 +37,6 @@ from app.engine.io.export import (
     export_measurement,
     export_model,
 )
-from app.engine.io.matfile import savemat_bytes
-from app.engine.synthesis.discrete import discretization_report
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -156,6 +154,9 @@ def _human(r: Mapping[str, Any]) -> str:
 
 def cmd_discretize(args: argparse.Namespace) -> int:
     model = load_model_file(args.model) if args.model else None
+    from app.engine.io.matfile import savemat_bytes
+    from app.engine.synthesis.discrete import discretization_report  # imports cvxpy
+
     report, dc = discretization_report(
         _controller_dict(args.controller), args.sample_time, args.method, args.prewarp, model,
         args.cutting_output, args.cutting_input, args.delay_samples, args.prefix,

@@ -16,13 +16,16 @@ import argparse
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from app.cli.common import CliError
-from app.engine.core.fdata import FrequencyData
+
+if TYPE_CHECKING:  # matplotlib is imported when a figure is drawn, not when the CLI starts
+    from matplotlib.figure import Figure
+
+    from app.engine.core.fdata import FrequencyData
 
 FORMATS = (".svg", ".png", ".pdf")
 #: Line styles, markers and grey levels cycled together (distinct without colour).
@@ -77,6 +80,8 @@ def _style(k: int) -> dict[str, Any]:
 
 
 def _figure(rows: int = 1, height: float = 3.2) -> tuple[Figure, Any]:
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(7.0, height * rows), layout="constrained")
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     return fig, axes

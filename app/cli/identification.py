@@ -27,9 +27,11 @@ from app.cli.common import (
     read_json,
     table,
 )
-from app.engine.identification.compare import compare
-from app.engine.identification.identify import DEFAULT_MAX_ORDER, identify, pick_level
-from app.engine.identification.units_check import units_check
+
+#: :data:`app.engine.identification.identify.DEFAULT_MAX_ORDER`, written out here because the
+#: identification engine imports scipy.optimize and ``--max-order`` shows the default whenever
+#: the parser is built; tests/cli/test_startup.py checks that both agree.
+DEFAULT_MAX_ORDER = 20
 
 
 def _order(text: str) -> int | str:
@@ -111,11 +113,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def _load(args: argparse.Namespace) -> Any:
+    from app.engine.identification.identify import pick_level
+
     sets = load_measurement_file(args.measurement, args.units, args)
     return pick_level(sets, args.excitation_level)
 
 
 def identify_result(args: argparse.Namespace) -> dict[str, Any]:
+    from app.engine.identification.identify import identify
+    from app.engine.identification.units_check import units_check
+
     fd = _load(args)
     if args.max_order < 1:
         raise CliError("--max-order must be at least 1")
@@ -180,6 +187,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def compare_result(args: argparse.Namespace) -> dict[str, Any]:
+    from app.engine.identification.compare import compare
+
     fd = _load(args)
     models, names, counts = [], [], []
     for k, path in enumerate(args.models):

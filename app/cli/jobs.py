@@ -13,7 +13,7 @@ import os
 import re
 import sys
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.cli import figures
 from app.cli.common import (
@@ -25,9 +25,9 @@ from app.cli.common import (
     load_rig_description,
     table,
 )
-from app.jobs.executor import Executor
-from app.jobs.kinds import Work, milling_work, robust_work
-from app.jobs.runner import Progress, run_work
+
+if TYPE_CHECKING:  # app.jobs (dask, the engine) is imported by the verbs that run work
+    from app.jobs.kinds import Work
 
 _DIST = re.compile(r"^\s*(normal|lognormal|uniform|truncated_normal)\s*\(([^()]*)\)\s*$")
 _ARGS = {"normal": ("mean", "std"), "lognormal": ("mean", "std"), "uniform": ("low", "high"),
@@ -55,6 +55,9 @@ def parse_param(text: str) -> tuple[str, dict[str, Any]]:
 def _run(work: Work, scheduler: str | None, label: str) -> dict[str, Any]:
     from tqdm import tqdm
 
+    from app.jobs.executor import Executor
+    from app.jobs.runner import Progress, run_work
+
     ex = Executor(scheduler or os.environ.get("HILSTAB_DASK_SCHEDULER") or None)
     bar = tqdm(total=work.size, desc=label, unit="item", file=sys.stderr, disable=None, leave=False)
 
@@ -77,6 +80,8 @@ def _robust(args: argparse.Namespace) -> int:
                               "input": args.input}
     if args.depth_limit is not None:
         params["depth_limit"] = args.depth_limit
+    from app.jobs.kinds import robust_work
+
     work = robust_work(desc, params)
     result = _run(work, args.scheduler, "robust b_max")
     samples = result.pop("samples_table")
@@ -123,6 +128,8 @@ def _milling(args: argparse.Namespace) -> int:
     }
     if args.steps is not None:
         params["steps"] = args.steps
+    from app.jobs.kinds import milling_work
+
     result = _run(milling_work(sys_, params), args.scheduler, "milling chart")
 
     def human(r: Mapping[str, Any]) -> str:

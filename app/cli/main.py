@@ -4,6 +4,11 @@ Each topic module in :data:`COMMANDS` exposes ``register(subparsers)``, adding i
 with ``set_defaults(func=handler)``; a handler takes the parsed arguments and returns the
 exit code (``app.cli.common``: 0 success, 1 a check failed, 2 bad usage or input).
 Add a topic by appending its module to COMMANDS.
+
+Start-up cost: building the parser imports every topic module, so a topic module imports
+only what ``register`` needs (argparse, app.cli.common, light constants) at module level;
+the engine, cvxpy, matplotlib, dask, SQLAlchemy and the like are imported inside the
+handlers that use them. ``tests/cli/test_startup.py`` checks it.
 """
 
 from __future__ import annotations
@@ -11,8 +16,6 @@ from __future__ import annotations
 import argparse
 import sys
 from types import ModuleType
-
-from sqlalchemy.exc import OperationalError
 
 import app
 import app.cli.export as files_cli
@@ -89,15 +92,29 @@ def main(argv: list[str] | None = None) -> int:
         where = f" ({exc.field})" if exc.field else ""
         print(f"{name}: error: {exc.code}{where}: {exc.detail}", file=sys.stderr)
         return EXIT_USAGE
-    except OperationalError as exc:
-        reason = str(exc.orig).strip().splitlines()[0] if exc.orig is not None else str(exc)
-        print(f"{name}: error: cannot use the database ({reason}); check HILSTAB_DATABASE_URL", file=sys.stderr)
-        return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:
         return 0
+    except Exception as exc:
+        reason = _database_error(exc)
+        if reason is None:
+            raise
+        print(f"{name}: error: cannot use the database ({reason}); check HILSTAB_DATABASE_URL", file=sys.stderr)
+        return EXIT_USAGE
     return code
+
+
+def _database_error(exc: Exception) -> str | None:
+    """The first line of a SQLAlchemy ``OperationalError``'s reason, else None.
+
+    SQLAlchemy is looked up in :data:`sys.modules`, not imported: a verb that raised one has
+    imported it, and the verbs that never touch a database do not pay for importing it.
+    """
+    sa_exc = sys.modules.get("sqlalchemy.exc")
+    if sa_exc is None or not isinstance(exc, sa_exc.OperationalError):
+        return None
+    return str(exc.orig).strip().splitlines()[0] if exc.orig is not None else str(exc)
 
 
 if __name__ == "__main__":

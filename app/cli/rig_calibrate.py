@@ -26,7 +26,6 @@ from app.cli.common import (
     table,
 )
 from app.cli.identification import units_option
-from app.engine.structure.calibrate import calibrate_frf
 
 
 def _bounds(text: str) -> dict[str, list[float]]:
@@ -62,6 +61,8 @@ def register_calibrate(verbs: argparse._SubParsersAction[argparse.ArgumentParser
 
 
 def calibrate_result(args: argparse.Namespace) -> dict[str, Any]:
+    from app.engine.structure.calibrate import calibrate_frf  # scipy.optimize: imported when used
+
     desc = load_rig_description(args)
     fds = load_measurement_file(args.measurement, args.units, args)
     if args.max_evaluations < 1:

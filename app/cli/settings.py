@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Any
-
-from pydantic import ValidationError
+from typing import TYPE_CHECKING, Any
 
 from app.cli.common import CliError
-from app.config import Settings
+
+if TYPE_CHECKING:  # pydantic-settings is imported by the verbs that read settings (serve, db, seed)
+    from app.config import Settings
 
 
 def load_settings(**updates: Any) -> Settings:
+    from pydantic import ValidationError
+
+    from app.config import Settings
+
     try:
         settings = Settings(**updates)
     except ValidationError as exc:

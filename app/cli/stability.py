@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.cli import figures
 from app.cli.common import (
@@ -27,15 +27,10 @@ from app.cli.common import (
     load_rig_description,
     table,
 )
-from app.engine.stability.analysis import (
-    MillingSpec,
-    model_root_locus_analysis,
-    pd_optimum_analysis,
-    rig_root_locus_analysis,
-    stability_analysis,
-)
-from app.engine.stability.bmax import b_max, cutting_coefficient_to_model_units
-from app.engine.structure.rig import RigModel, build_rig
+from app.engine.structure.rig import build_rig
+
+if TYPE_CHECKING:  # the stability engine (scipy.optimize) is imported by the verbs that use it
+    from app.engine.structure.rig import RigModel
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -137,6 +132,8 @@ def _channel(text: str | None) -> tuple[str, str] | None:
 
 
 def cmd_bmax(args: argparse.Namespace) -> int:
+    from app.engine.stability.bmax import b_max, cutting_coefficient_to_model_units
+
     sys_ = load_model_file(args.model)
     kf = (None if args.cutting_coefficient is None
           else cutting_coefficient_to_model_units(args.cutting_coefficient, sys_.units))
@@ -157,6 +154,8 @@ def cmd_bmax(args: argparse.Namespace) -> int:
 
 
 def cmd_lobes(args: argparse.Namespace) -> int:
+    from app.engine.stability.analysis import MillingSpec, stability_analysis
+
     sys_ = load_model_file(args.model)
     speeds = None
     if args.speed_min is not None or args.speed_max is not None:
@@ -203,6 +202,8 @@ def _locus_human(r: Mapping[str, Any]) -> str:
 
 
 def cmd_root_locus(args: argparse.Namespace) -> int:
+    from app.engine.stability.analysis import model_root_locus_analysis
+
     sys_ = load_model_file(args.model)
     result = model_root_locus_analysis(sys_, args.input, args.output, args.gain_min, args.gain_max, args.points,
                                        args.radius)
@@ -213,6 +214,8 @@ def cmd_root_locus(args: argparse.Namespace) -> int:
 
 
 def cmd_rig_root_locus(args: argparse.Namespace) -> int:
+    from app.engine.stability.analysis import rig_root_locus_analysis
+
     result = rig_root_locus_analysis(_rig(args), args.kd_min, args.kd_max, args.points, args.radius)
     emit(result, args.json, _locus_human)
     if args.plot:
@@ -221,6 +224,8 @@ def cmd_rig_root_locus(args: argparse.Namespace) -> int:
 
 
 def cmd_rig_pd_optimum(args: argparse.Namespace) -> int:
+    from app.engine.stability.analysis import pd_optimum_analysis
+
     result = pd_optimum_analysis(_rig(args), args.kd_min, args.kd_max, args.points, args.output, args.input)
 
     def human(r: Mapping[str, Any]) -> str:

@@ -14,9 +14,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from app.cli.common import EXIT_OK, MODEL_KEYS, CliError, add_json_flag, emit, read_json, table
-from app.engine.core.statespace import StateSpace
-from app.engine.synthesis import METHODS, from_model, plant_from_dict, synthesize
-from app.engine.synthesis.compare import report
+
+#: :data:`app.engine.synthesis.METHODS`, written out: importing the engine's synthesis imports
+#: cvxpy (about a second of start-up) and argparse reads ``--method``'s choices whenever the
+#: parser is built (its usage line lists them). tests/cli/test_startup.py checks both agree.
+METHODS = ("hinf", "h2", "lqr", "mixed", "bmax")
 
 #: Channel-role flags of a model file: (flag, role, several names allowed, help), the API's ``roles``.
 _ROLE_FLAGS = (
@@ -81,6 +83,10 @@ def _json_object(text: str) -> dict[str, Any]:
 def synthesize_file(path: str, method: str, constraints: Mapping[str, float], roles: Any = None,
                     weights: Any = None, solver: str = "clarabel") -> dict[str, Any]:
     """The design report for a model or plant file (the API's answer without controller_id)."""
+    from app.engine.core.statespace import StateSpace
+    from app.engine.synthesis import from_model, plant_from_dict, synthesize
+    from app.engine.synthesis.compare import report
+
     data = read_json(path)
     if not isinstance(data, Mapping):
         raise CliError(f"{path}: expected a JSON object (a model with A, B, C or a plant with A, B1, B2, C1, C2)")
