@@ -119,12 +119,14 @@ class EffectRead(ResponseModel):
     """An accepted effect."""
 
     kind: str = Field(description="time_delay, actuator_lag, sensor_lag, input_gain, sensor_gain, unmodeled_mode, "
-                      "mode_shift, parameter_error or nonlinearity.")
-    parameters: dict[str, Scalar | list[dict[str, Scalar]]] = Field(
+                      "mode_shift, parameter_error, mode_participation or nonlinearity.")
+    parameters: dict[str, Scalar | list[dict[str, Scalar]] | dict[str, Scalar]] = Field(
         description="By kind, e.g. time_delay {tau_s, input}, sensor_gain {output, gain}, actuator_lag {input, "
         "bandwidth_rad_s}, unmodeled_mode {omega_rad_s, zeta, residues [{output, input, real, imag}]}, mode_shift, "
-        "parameter_error {parameter, value, initial_value, ...}, nonlinearity {mode_index, quantity, trend, "
-        "slope_per_unit_level, omega_model_rad_s, per_level [{excitation_level, omega_rad_s, zeta}]}.")
+        "parameter_error {parameter, value, initial_value, ...}, mode_participation {mode_index, omega_rad_s, zeta, "
+        "input_participation {input: ratio}, output_participation {output: ratio}, gauge_input}, nonlinearity "
+        "{mode_index, quantity, trend, slope_per_unit_level, omega_model_rad_s, per_level [{excitation_level, "
+        "omega_rad_s, zeta}]}.")
     confidence: dict[str, ParameterSpread | list[dict[str, ParameterSpread]]] = Field(
         description="Per numeric parameter its spread; nonlinearity: per_level [{omega_rad_s, zeta}] spreads.")
     evidence: str = Field(description="Why it was accepted, in words.")
@@ -143,7 +145,7 @@ class RejectedEffect(ResponseModel):
     OMIT_WHEN_UNSET = frozenset({"level_dependence_p_value"})
 
     kind: str
-    parameters: dict[str, Scalar | list[dict[str, Scalar]]]
+    parameters: dict[str, Scalar | list[dict[str, Scalar]] | dict[str, Scalar]]
     score: float | None = Field(description="BIC score.")
     chi_square_improvement: float | None
     n_params: int

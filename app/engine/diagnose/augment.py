@@ -36,7 +36,7 @@ from app.engine.diagnose.residual import Shared
 DEFAULT_PADE_ORDER = 4
 #: Effects that have a linear state-space realisation.
 REALISABLE = {"time_delay", "actuator_lag", "sensor_lag", "input_gain", "sensor_gain",
-              "unmodeled_mode", "mode_shift", "parameter_error"}
+              "unmodeled_mode", "mode_shift", "parameter_error", "mode_participation"}
 
 Mats = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
 
@@ -264,6 +264,18 @@ def _with_modes(base: StateSpace, real: Sequence[Effect], sh: Shared) -> tuple[M
     states = list(base.states) if base.states is not None else [f"x{k + 1}" for k in range(base.n_states)]
     p, m = C.shape[0], B.shape[1]
     n_modes = 0
+    for e in real:
+        if e.kind != "mode_participation":
+            continue
+        from app.engine.diagnose.participation import realise
+
+        C, Am, Bm, Cm = realise(A, B, C, base.outputs, base.inputs, e)
+        n = A.shape[0]
+        A = np.block([[A, np.zeros((n, 2))], [np.zeros((2, n)), Am]])
+        B = np.vstack([B, Bm])
+        C = np.hstack([C, Cm])
+        n_modes += 1
+        states += [f"mode{n_modes}_re", f"mode{n_modes}_im"]
     for e in real:
         if e.kind != "unmodeled_mode":
             continue

@@ -160,7 +160,7 @@ def diagnose(
     effects
         Kinds the search may use (all when None): ``time_delay``, ``actuator_lag``,
         ``sensor_lag``, ``input_gain``, ``sensor_gain``, ``unmodeled_mode``,
-        ``mode_shift``, ``parameter_error``, ``nonlinearity``.
+        ``mode_shift``, ``parameter_error``, ``mode_participation``, ``nonlinearity``.
     max_effects
         Most effects to accept (default 4).
     rig
@@ -222,7 +222,8 @@ def _diagnose(
     R0 = sh.Gm - sh.G0
     test0 = residual_test(R0, sh, alpha)
     err0 = error_figures(sh, sh.G0)
-    md = modal_data(model, sh) if ("mode_shift" in allowed or "nonlinearity" in allowed) else None
+    md = modal_data(model, sh) if any(k in allowed for k in ("mode_shift", "nonlinearity", "mode_participation")) \
+        else None
     physical: PhysicalProposer | None = None
     if rig is not None and "parameter_error" in allowed and uc.consistent:
         from app.engine.diagnose.physical import proposer

@@ -33,16 +33,32 @@ from app.engine.diagnose.residual import Shared, chi_square, model_response_flat
 
 #: A parameter moved by more than this factor either way is a different design, not an error.
 FACTOR_LIMIT = 2.0
+#: Relative finite-difference step of a parameter whose every evaluation is a rebuild.
+REBUILD_DIFF_STEP = 1e-5
 #: Relative agreement required between the rig's build and the model to be diagnosed.
 BUILD_MATCH_RTOL = 1e-6
 
 
 class ParameterError(Kind):
     kind = "parameter_error"
-    refinable = False  # each evaluation is a rebuild: fitted by its own 1-D search
+    refinable = False  # each evaluation is a rebuild: not moved while candidates are screened
+    #: ... but refined with every accepted effect after each acceptance (issue 13).
+    jointly_refinable = True
 
     def components(self, eff: Effect, theta: FloatArray, sh: Shared) -> Components:
+        add_at = eff.data.get("add_at")
+        if add_at is not None and float(theta[0]) != float(eff.theta[0]):
+            return Components(add=add_at(float(theta[0])))
         return Components(add=eff.data["add"])
+
+    def diff_step(self, eff: Effect) -> float:
+        # a rebuilt rig's response carries ~1e-7 relative numerical noise (assembly, eigenvectors):
+        # a 1e-5 relative step keeps the derivative, and so the parameter's interval, to ~1 %
+        return REBUILD_DIFF_STEP
+
+    def bounds(self, eff: Effect, sh: Shared) -> tuple[FloatArray, FloatArray]:
+        v0 = float(eff.data["initial_value"])
+        return np.array([v0 / FACTOR_LIMIT]), np.array([v0 * FACTOR_LIMIT])
 
     def parameters(self, eff: Effect, theta: FloatArray) -> dict[str, Any]:
         v0 = float(eff.data["initial_value"])
@@ -50,7 +66,9 @@ class ParameterError(Kind):
         return {"parameter": eff.target["parameter"], "value": v, "initial_value": v0,
                 "relative_change": v / v0 - 1.0}
 
-    def confidence(self, eff: Effect) -> dict[str, dict[str, float]]:
+    def confidence(self, eff: Effect) -> dict[str, dict[str, float]] | None:
+        if eff.data.get("jointly_refined"):
+            return None  # the joint fit's covariance (with its correlations to the other effects)
         sd = eff.data.get("std")
         if sd is None or not np.isfinite(sd):
             return {}
@@ -68,6 +86,15 @@ class ParameterError(Kind):
         p = self.parameters(eff, np.asarray(eff.theta))
         return (f"rebuilding the rig with {p['parameter']} = {p['value']:.6g} (was {p['initial_value']:.6g}, "
                 f"{100 * p['relative_change']:+.3g} %) moves its modes to where the measurement has them")
+
+
+def refit_parameter_error(eff: Effect) -> Effect:
+    """The effect with its stored ``add`` at its current value (after a joint fit moved it)."""
+    add_at = eff.data.get("add_at")
+    if add_at is None:
+        return eff
+    return Effect(eff.kind, eff.target, eff.theta, {**eff.data, "add": add_at(float(eff.theta[0])),
+                                                     "jointly_refined": True})
 
 
 register(ParameterError())
@@ -129,6 +156,20 @@ class _ParameterProposer:
     def response(self, path: str, value: float) -> np.ndarray:
         return self.factor * model_response_flat(self.rebuild(path)(value), self.fds, self.channels)
 
+    def add_at(self, path: str, sh_: Shared) -> Callable[[float], np.ndarray]:
+        """The additive response change of the rig rebuilt at a value of ``path`` (cached: the joint
+        refinement asks for the same value once per parameter of its finite-difference Jacobian)."""
+        cache: dict[float, np.ndarray] = {}
+
+        def f(value: float) -> np.ndarray:
+            key = float(value)
+            if key not in cache:
+                if len(cache) > 32:
+                    cache.clear()
+                cache[key] = self.response(path, key) - sh_.G0
+            return cache[key]
+        return f
+
     def __call__(self, sh_: Shared, parts: Parts, accepted: Sequence[Effect]) -> list[Effect]:
         if any(e.kind == "parameter_error" for e in accepted):
             return []
@@ -150,19 +191,19 @@ class _ParameterProposer:
             v0 = self.initial[path]
             if rank >= 2:
                 # reported with the screen's value and score, not refined
-                add = self.response(path, guess) - sh_.G0
+                add_at = self.add_at(path, sh_)
                 out.append(Effect("parameter_error", {"parameter": path}, (float(guess),), {
-                    "add": add, "initial_value": v0, "std": None, "rebuild": self.rebuild(path),
-                    "screened_only": True,
+                    "add": add_at(float(guess)), "initial_value": v0, "std": None, "rebuild": self.rebuild(path),
+                    "screened_only": True, "add_at": add_at,
                 }))
                 continue
             refined = self._refine(path, self._calibrated_start(path, guess, targets), chi_at)
             if refined is None:
                 continue
             v, sd = refined
-            add = self.response(path, v) - sh_.G0
+            add_at = self.add_at(path, sh_)
             out.append(Effect("parameter_error", {"parameter": path}, (v,), {
-                "add": add, "initial_value": v0, "std": sd, "rebuild": self.rebuild(path),
+                "add": add_at(v), "initial_value": v0, "std": sd, "rebuild": self.rebuild(path), "add_at": add_at,
             }))
         return out
 

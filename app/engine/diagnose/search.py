@@ -34,6 +34,7 @@ from app.engine.diagnose.delay import propose_delays
 from app.engine.diagnose.dynamics import propose_gain, propose_lag
 from app.engine.diagnose.modes import candidate_modes, propose_mode_shift, propose_unmodeled
 from app.engine.diagnose.nonlinear import propose_nonlinearity
+from app.engine.diagnose.participation import propose_participation
 from app.engine.diagnose.residual import (
     ALPHA_RESIDUAL,
     Shared,
@@ -45,7 +46,7 @@ from app.engine.diagnose.residual import (
 #: Every kind the search knows, in the order ties are broken (simplest explanation first).
 ALL_KINDS = (
     "input_gain", "sensor_gain", "time_delay", "actuator_lag", "sensor_lag", "mode_shift",
-    "parameter_error", "unmodeled_mode", "nonlinearity",
+    "parameter_error", "mode_participation", "unmodeled_mode", "nonlinearity",
 )
 #: Family-wise significance level of each round's likelihood-ratio test.
 ALPHA_LR = 0.01
@@ -95,7 +96,8 @@ def propose_all(
 ) -> list[Effect]:
     """Every candidate of the allowed kinds not already accepted, with its initial guess."""
     taken = {e.label for e in accepted if e.kind != "unmodeled_mode"}
-    moved = {int(e.target["mode_index"]) for e in accepted if e.kind in ("mode_shift", "nonlinearity")}
+    moved = {int(e.target["mode_index"]) for e in accepted
+             if e.kind in ("mode_shift", "nonlinearity", "mode_participation")}
     out: list[Effect] = []
     if "time_delay" in allowed:
         targets: list[dict[str, str]] = [{}]
@@ -112,13 +114,16 @@ def propose_all(
     # moved (or a mode shifted) the two would describe different plants, so they exclude
     # each other within one diagnosis
     rebuilt = any(e.kind == "parameter_error" for e in accepted)
-    shifted = any(e.kind in ("mode_shift", "nonlinearity") for e in accepted)
-    if md is not None and not rebuilt and ("mode_shift" in allowed or "nonlinearity" in allowed):
+    shifted = any(e.kind in ("mode_shift", "nonlinearity", "mode_participation") for e in accepted)
+    modal_kinds = ("mode_shift", "nonlinearity", "mode_participation")
+    if md is not None and not rebuilt and any(k in allowed for k in modal_kinds):
         for mi, k in candidate_modes(sh, md):
             if mi in moved:
                 continue
             if "mode_shift" in allowed:
                 out.append(propose_mode_shift(sh, parts, md, mi, k))
+            if "mode_participation" in allowed:
+                out.append(propose_participation(sh, parts, md, mi, k))
             if "nonlinearity" in allowed and len(sh.levels) > 1:
                 out.append(propose_nonlinearity(sh, parts, md, mi, k))
     if "parameter_error" in allowed and physical is not None and not shifted:
@@ -190,6 +195,7 @@ def search(
         accepted, chi_new = _accept(best, accepted, refinable, sh, cov)
         steps.append(Step(accepted[-1], chi_cur, chi_new, best["k"], best["p"], best["score"], equivalents))
         chi_cur = chi_new
+        accepted, chi_cur = retest(accepted, steps, sh, chi_cur, penalty, cov, rejected, rnd)
     else:
         test = residual_test(sh.Gm - response_of(accepted, sh), sh, alpha)
         stop = "the residual is noise" if test.explained else "max_effects reached"
@@ -251,43 +257,157 @@ def _score(fits: Sequence[tuple[Effect, Fit]], chi_cur: float, penalty: float, s
     return rows
 
 
+def jointly_refinable(e: Effect) -> bool:
+    """Whether the joint refinement after an acceptance moves ``e`` (a parameter error too: each
+    evaluation a rebuild of the rig, issue 13)."""
+    kind = KINDS[e.kind]
+    return kind.refinable or (bool(getattr(kind, "jointly_refinable", False)) and "add_at" in e.data)
+
+
+def _joint_fit(accepted: list[Effect], sh: Shared, max_nfev: int = 300,
+               outer: int = 4) -> tuple[list[Effect], Fit, list[int]]:
+    """All accepted effects refined together (physical parameters included); the refined effects in the
+    accepted order, the fit (its chi-square exact at the refined values) and the positions of the moved ones.
+
+    A parameter error's response is a rebuild of the rig; inside the least squares it is linearised
+    about its current value (two rebuilds), and the linearisation is renewed at the new value until the
+    value settles (Gauss-Newton in that parameter, at most ``outer`` times), so a joint refit costs a few
+    rebuilds instead of one per function evaluation.
+    """
+    idx = [j for j, e in enumerate(accepted) if jointly_refinable(e)]
+    fixed = [e for j, e in enumerate(accepted) if j not in idx]
+    phys = {j for j in idx if accepted[j].kind == "parameter_error"}
+    cur = list(accepted)
+    jf = None
+    for _ in range(max(1, outer) if phys else 1):
+        free = [_linearised(cur[j]) if j in phys else cur[j] for j in idx]
+        jf = fit_effects(free, fixed, sh, max_nfev=max_nfev)
+        moved = 0.0
+        for j, e in zip(idx, jf.effects, strict=True):
+            if j in phys:
+                moved = max(moved, abs(float(e.theta[0]) / float(cur[j].theta[0]) - 1.0))
+                cur[j] = _settle(cur[j].with_theta(e.theta))
+            else:
+                cur[j] = e
+        if moved < 1e-7:
+            break
+    assert jf is not None
+    if phys:
+        chi = chi_square(sh.Gm - response_of(cur, sh), sh.sigma)
+        jf = Fit(tuple(cur[j] for j in idx), chi, jf.covariance, jf.success, jf.message)
+    return cur, jf, idx
+
+
+def _linearised(e: Effect) -> Effect:
+    """A parameter error whose response is linear in its value about the current one (two rebuilds)."""
+    add_at = e.data["add_at"]
+    v = float(e.theta[0])
+    h = 1e-4 * abs(v)
+    a0 = add_at(v)
+    slope = (add_at(v + h) - a0) / h
+    return Effect(e.kind, e.target, e.theta, {**e.data, "add": a0,
+                                              "add_at": lambda x: a0 + slope * (float(x) - v)})
+
+
+def _settle(e: Effect) -> Effect:
+    if e.kind == "parameter_error":
+        from app.engine.diagnose.physical import refit_parameter_error
+
+        return refit_parameter_error(e)
+    return e
+
+
 def _accept(best: dict[str, Any], accepted: list[Effect], refinable: list[Effect], sh: Shared,
             cov: dict[int, np.ndarray | None]) -> tuple[list[Effect], float]:
-    """Add the best candidate, then refine everything accepted jointly (kept when it does not worsen
-    the fit or make an effect implausible); the accepted effects and the new chi-square."""
+    """Add the best candidate, then refine everything accepted jointly, physical parameters included
+    (kept when it does not worsen the fit or make an effect implausible); the accepted effects and the
+    new chi-square."""
     if best["fit"].others:
         moved_to = {id(old): new for old, new in zip(refinable, best["fit"].others, strict=True)}
         accepted = [moved_to.get(id(e), e) for e in accepted]
     accepted = [*accepted, best["effect"]]
-    refinable = [e for e in accepted if KINDS[e.kind].refinable]
-    fixed = [e for e in accepted if not KINDS[e.kind].refinable]
-    jf = fit_effects(refinable, fixed, sh, max_nfev=300)
-    trial = list(jf.effects) + fixed
+    if [e.kind for e in accepted if jointly_refinable(e)] == ["parameter_error"] and len(accepted) == 1:
+        # alone, the parameter error is already at its chi-square minimum (its own 1-D search)
+        cov[0] = best["fit"].covariance
+        return accepted, float(best["fit"].chi_square)
+    trial, jf, idx = _joint_fit(accepted, sh)
     if jf.chi_square <= best["fit"].chi_square + 1e-9 and all(
             KINDS[e.kind].plausibility(e, sh) is None for e in trial):
-        new_by_label = {id(old): new for old, new in zip(refinable, jf.effects, strict=True)}
-        accepted = [new_by_label.get(id(e), e) for e in accepted]
-        _store_cov(cov, accepted, refinable, jf)
-        return accepted, float(jf.chi_square)
+        for j in range(len(accepted)):
+            cov.pop(j, None)
+        _store_cov(cov, idx, trial, jf)
+        return trial, float(jf.chi_square)
     cov[len(accepted) - 1] = best["fit"].covariance
     return accepted, float(best["fit"].chi_square)
 
 
-def _store_cov(cov: dict[int, np.ndarray | None], accepted: list[Effect], refinable: list[Effect], jf: Fit) -> None:
+def _store_cov(cov: dict[int, np.ndarray | None], idx: list[int], accepted: list[Effect], jf: Fit) -> None:
+    """Each refined effect's block of the joint covariance, by its position in ``accepted``."""
     if jf.covariance is None:
         return
     k = 0
-    blocks = []
-    for e in jf.effects:
-        n = len(e.theta)
-        blocks.append(jf.covariance[k : k + n, k : k + n])
+    for j in idx:
+        n = len(accepted[j].theta)
+        cov[j] = jf.covariance[k : k + n, k : k + n]
         k += n
-    labels = [e.label for e in jf.effects]
-    for j, e in enumerate(accepted):
-        if e.label in labels and KINDS[e.kind].refinable:
-            idx = [n for n, eff in enumerate(jf.effects) if eff is e]
-            if idx:
-                cov[j] = blocks[idx[0]]
+
+
+def retest(accepted: list[Effect], steps: list[Step], sh: Shared, chi_cur: float, penalty: float,
+           cov: dict[int, np.ndarray | None], rejected: list[dict[str, Any]], rnd: int) -> tuple[list[Effect], float]:
+    """Re-test every accepted effect after the joint refit: an effect whose removal (the others refitted
+    without it) no longer costs a significant chi-square (likelihood ratio p >= ALPHA_LR, or a BIC
+    score <= 0) is dropped, the least significant first, and the rest refitted (issue 13). A mode
+    participation whose ratios are no longer significant against the same mode's plain shift becomes
+    that shift."""
+    for j, e in enumerate(list(accepted)):
+        if e.kind != "mode_participation":
+            continue
+        shift = Effect("mode_shift", dict(e.target), (float(e.theta[0]), float(e.theta[1])),
+                       {k: e.data[k] for k in ("lam", "Rpt", "omega_model_rad_s", "zeta_model", "pole_index",
+                                               "mode_name")})
+        trial, jf, idx = _joint_fit(accepted[:j] + [shift] + accepted[j + 1:], sh)
+        extra = _n_params(e) - 2
+        p = float(stats.chi2.sf(max(jf.chi_square - chi_cur, 0.0), extra))
+        if p >= ALPHA_LR and KINDS["mode_shift"].plausibility(trial[j], sh) is None:
+            rejected.append({
+                "kind": e.kind, "parameters": nullable_floats(_public(e)), "score": None,
+                "chi_square_improvement": nullable(jf.chi_square - chi_cur), "n_params": _n_params(e),
+                "p_value": nullable(p), "round": rnd + 1,
+                "reason": f"replaced by mode_shift of the same mode after the joint refit: its participation "
+                          f"ratios are not significant (p = {p:.3g} on {extra} parameter(s))",
+            })
+            accepted = trial
+            steps[j].n_params = 2
+            cov.clear()
+            _store_cov(cov, idx, accepted, jf)
+            chi_cur = float(jf.chi_square)
+    while len(accepted) > 1:
+        worst = None
+        for j, e in enumerate(accepted):
+            others = accepted[:j] + accepted[j + 1:]
+            _, jf, _ = _joint_fit(others, sh, max_nfev=100, outer=1)
+            k = _n_params(e)
+            delta = jf.chi_square - chi_cur
+            p = float(stats.chi2.sf(max(delta, 0.0), k))
+            if (p >= ALPHA_LR or delta - k * penalty <= 0) and (worst is None or p > worst[1]):
+                worst = (j, p, delta, k)
+        if worst is None:
+            break
+        j, p, delta, k = worst
+        e = accepted[j]
+        rejected.append({
+            "kind": e.kind, "parameters": nullable_floats(_public(e)), "score": nullable(delta - k * penalty),
+            "chi_square_improvement": nullable(delta), "n_params": k, "p_value": nullable(p), "round": rnd + 1,
+            "reason": (f"dropped after the joint refit: the other effects explain the data without it "
+                       f"(chi-square cost of removing it {delta:.4g} on {k} parameter(s), p = {p:.3g})"),
+        })
+        accepted = accepted[:j] + accepted[j + 1:]
+        del steps[j]
+        accepted, jf, idx = _joint_fit(accepted, sh)
+        cov.clear()
+        _store_cov(cov, idx, accepted, jf)
+        chi_cur = float(jf.chi_square)
+    return accepted, chi_cur
 
 
 def _rejected_row(r: dict[str, Any], rnd: int, M: int, reason: str | None) -> dict[str, Any]:
