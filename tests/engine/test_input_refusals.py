@@ -21,7 +21,6 @@ from app.engine.identification.identify import identify
 from app.engine.structure.calibrate import MAX_REGULARISATION, calibrate
 from app.engine.structure.modal import reduce
 from app.engine.structure.rig import RigDescription
-
 from tests.engine.structure.test_rig import small_rig
 
 

@@ -14,11 +14,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from app.engine.identification import identify as identify_module
 from app.engine.core.errors import InvalidParameterError, UnknownChannelError
 from app.engine.core.fdata import FrequencyData
 from app.engine.core.frequency import frequency_response
 from app.engine.core.statespace import StateSpace, natural_frequency_damping
+from app.engine.identification import identify as identify_module
 from app.engine.identification.identify import _Problem, identify
 from tests.helpers import PUBLISHED_MODELS
 
