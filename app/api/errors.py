@@ -51,10 +51,16 @@ class ErrorResponse(BaseModel):
 #: The error answers of every ``/api/v1`` operation, for the OpenAPI document (``responses=``).
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
     401: {"model": ErrorResponse, "description": "Missing or invalid bearer token (HILSTAB_AUTH_MODE=token)."},
+    403: {"model": ErrorResponse, "description": "A write from another site (Origin / Sec-Fetch-Site; "
+          "HILSTAB_CORS_ORIGINS), or a token whose scope does not allow the method."},
     404: {"model": ErrorResponse, "description": "An id in the path or the body does not exist."},
     409: {"model": ErrorResponse, "description": "Conflicts with stored data (a name taken, dependants exist)."},
     413: {"model": ErrorResponse, "description": "Over a configured limit (HILSTAB_MAX_*)."},
     422: {"model": ErrorResponse, "description": "Invalid request: the field at fault is named."},
+    503: {"model": ErrorResponse, "description": "Busy or over the time limit (heavy analyses: "
+          "HILSTAB_MAX_HEAVY_REQUESTS, HILSTAB_MAX_REQUEST_SECONDS); see Retry-After.",
+          "headers": {"Retry-After": {"description": "Seconds to wait before retrying.",
+                                      "schema": {"type": "integer"}}}},
 }
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -61,6 +61,18 @@ def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
 RELEASABLE = "releasable"
 
 
+def begin_write(session: Session) -> None:
+    """Make the session's transaction a real write transaction now (SQLite), before a savepoint.
+
+    pysqlite emits BEGIN only before an INSERT/UPDATE/DELETE: a SAVEPOINT issued after
+    plain SELECTs would open a transaction of its own, and its RELEASE would *commit* it,
+    whatever the request does afterwards. A no-op UPDATE starts the transaction (and takes
+    SQLite's write lock, as the insert would). Nothing to do on PostgreSQL.
+    """
+    if session.get_bind().dialect.name == "sqlite":
+        session.execute(text("UPDATE alembic_version SET version_num = version_num WHERE 1 = 0"))
+
+
 def release_connection(session: Session) -> bool:
     """Before a long computation: end the session's read-only transaction, returning its pooled connection.
 
@@ -81,4 +93,7 @@ def release_connection(session: Session) -> bool:
         return False
     if session.in_transaction():
         session.commit()
+    # a new transaction at once (it takes a connection only at its first statement), so what
+    # follows runs as before: a savepoint is a savepoint, the request's end commits or rolls back
+    session.begin()
     return True

@@ -17,6 +17,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import InstrumentedAttribute, Session, load_only
 
 from app.db.base import Base
+from app.db.session import begin_write
 from app.db.tables import ProvenanceLink
 from app.domains.errors import ConflictError, not_found
 from app.domains.kit.names import unique_name
@@ -121,6 +122,7 @@ class Repository(Generic[RowT]):
         is rolled back and the next free name is tried. A server-chosen name is therefore
         never a 409 (16 identical unnamed requests at once get 16 names).
         """
+        begin_write(session)  # SQLite: the savepoint below must nest in the request's transaction
         for _ in range(attempts):
             row.name = self.unique_name(session, base)  # type: ignore[attr-defined]
             try:
