@@ -622,6 +622,23 @@ def _frf_parameters(desc: RigDescription, parameters: Any, bounds: Any) -> list[
     return ps
 
 
+def _frf_uncertainty(jac: FloatArray, values: FloatArray, scale: float,
+                     paths: Sequence[str]) -> tuple[FloatArray, FloatArray, tuple[tuple[str, str, float], ...]]:
+    """Standard deviations (delta method from log p: d p = p d log p), correlations and the confounded
+    pairs of the fitted parameters, from the Gauss-Newton covariance in log p times ``scale``."""
+    from app.engine.diagnose.base import gauss_newton_covariance
+
+    cov_log = gauss_newton_covariance(jac) * scale
+    sd_log = np.sqrt(np.clip(np.diag(cov_log), 0.0, None))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov_log / np.outer(sd_log, sd_log)
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    n = len(paths)
+    confounded = tuple((paths[a], paths[b], float(corr[a, b])) for a in range(n) for b in range(a + 1, n)
+                       if abs(corr[a, b]) > CONFOUNDED_CORRELATION)
+    return values * sd_log, corr, confounded
+
+
 def calibrate_frf(
     desc: RigDescription,
     measurements: Any,
@@ -664,7 +681,6 @@ def calibrate_frf(
     NotConvergedError
         When the optimiser stops at its evaluation limit.
     """
-    from app.engine.diagnose.base import gauss_newton_covariance
     from app.engine.diagnose.residual import (
         build_shared,
         chi_square,
@@ -711,18 +727,9 @@ def calibrate_frf(
     chi1 = float(np.sum(sol.fun**2))
     dof = max(2 * sh.n - len(ps), 1)
     scale = max(1.0, chi1 / dof) if sh.noise.source == "estimated" else 1.0
-    cov_log = gauss_newton_covariance(np.asarray(sol.jac)) * scale
-    sd_log = np.sqrt(np.clip(np.diag(cov_log), 0.0, None))
-    std = values * sd_log  # delta method: d p = p d log p
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov_log / np.outer(sd_log, sd_log)
-    corr = np.where(np.isfinite(corr), corr, 0.0)
-    confounded = tuple((ps[a].path, ps[b].path, float(corr[a, b])) for a in range(len(ps)) for b in range(a + 1, len(ps))
-                       if abs(corr[a, b]) > CONFOUNDED_CORRELATION)
-    G1 = sh.factor * model_response_flat(
-        build_rig(with_parameters(desc, {p.path: float(v) for p, v in zip(ps, values, strict=True)})).model,
-        fds, channels)
+    std, corr, confounded = _frf_uncertainty(np.asarray(sol.jac), values, scale, [p.path for p in ps])
     rig = with_parameters(desc, {p.path: float(v) for p, v in zip(ps, values, strict=True)})
+    G1 = sh.factor * model_response_flat(build_rig(rig).model, fds, channels)
     return FrfCalibrationResult(
         rig, tuple(p.path for p in ps), tuple(float(v) for v in v0), tuple(float(v) for v in values),
         tuple(p.lower for p in ps), tuple(p.upper for p in ps), tuple(float(s) for s in std),
