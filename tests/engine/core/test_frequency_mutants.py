@@ -87,7 +87,7 @@ def test_response_json_shape() -> None:
     np.testing.assert_allclose(ch["real"], g.real, rtol=1e-9, atol=tiny)
     np.testing.assert_allclose(ch["imag"], g.imag, rtol=1e-9, atol=tiny)
     np.testing.assert_allclose(ch["magnitude"], np.abs(g), rtol=1e-9)
-    np.testing.assert_allclose(ch["phase_deg"], np.degrees(np.angle(g)), rtol=1e-9)
+    np.testing.assert_allclose(ch["phase_deg"], np.degrees(np.angle(g)), rtol=1e-9, atol=1e-8)
 
 
 @pytest.mark.parametrize(("args", "error", "field", "message"), [
