@@ -34,7 +34,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.config import Settings
-from app.db.session import release_connection
+from app.db.session import begin_write, release_connection
 from app.db.tables import AnalysisResult
 from app.domains.analyses import repository as repo
 from app.domains.analyses.repository import ANALYSES
@@ -131,6 +131,7 @@ def cached_analysis(
         kind=kind, request_hash=h, request=request, result=result, engine_version=ENGINE_VERSION,
         duration_ms=duration_ms, **asdict(subjects),
     )
+    begin_write(session)  # SQLite: the savepoint must nest in the request's transaction (a cancel rolls back)
     try:
         with session.begin_nested():
             session.add(row)
