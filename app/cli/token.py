@@ -29,10 +29,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     c.add_argument("--scope", required=True, choices=SCOPES, help="read, write or admin")
     add_json_flag(c)
     c.set_defaults(func=cmd_token, action="create")
-    ls = sub.add_parser("list", help="the tokens (names, scopes, times; never the tokens)")
+    ls = sub.add_parser("list", help="the tokens (names, scopes, times; never the tokens)",
+                        description="List the stored tokens: name, scope, created and last-used times. "
+                                    "The tokens themselves are never stored, only their SHA-256.")
     add_json_flag(ls)
     ls.set_defaults(func=cmd_token, action="list", name="", scope="read")
-    r = sub.add_parser("revoke", help="revoke a token by name")
+    r = sub.add_parser("revoke", help="revoke a token by name",
+                       description="Revoke a token by its name: requests with it are refused from then on.")
     r.add_argument("name", help="the token's name")
     add_json_flag(r)
     r.set_defaults(func=cmd_token, action="revoke", scope="read")
