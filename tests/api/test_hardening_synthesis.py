@@ -93,6 +93,28 @@ def test_h2_on_100_states_is_refused_up_front(make_client: ClientFactory,
     assert row_counts() == before
 
 
+@pytest.mark.parametrize(("roles", "field"), [
+    ({"control": "no_such_input"}, "roles.control"),
+    ({"performance": ["y_q"]}, "roles.performance"),
+    ({"actuator": "u"}, "roles.actuator"),
+])
+def test_a_bad_role_on_a_model_over_the_budget_is_a_422_naming_it(
+    make_client: ClientFactory, row_counts: Callable[[], dict[str, int]], roles: dict[str, object], field: str,
+) -> None:
+    # validation before cost: the 100-state chain is over the budget (413 above), but a request
+    # naming a channel the model does not have is refused for that, whatever the model's size
+    client = make_client(MAX_REQUEST_MEMORY_MB=64)
+    r = client.post("/api/v1/models", json={"name": "chain-100", **_chain(100)})
+    mid = r.json()["id"]
+    before = row_counts()
+    r = client.post(f"/api/v1/models/{mid}/synthesize", json={"method": "h2", "roles": roles})
+    assert r.status_code == 422, r.text
+    assert r.json()["field"] == field
+    assert row_counts() == before
+    ok = client.post(f"/api/v1/models/{mid}/synthesize", json={"method": "h2", "roles": {"control": "u"}})
+    assert ok.status_code == 413 and ok.json()["field"] == "model_id", ok.text
+
+
 @pytest.mark.parametrize("memory_mb", [64])
 def test_a_small_budget_refuses_a_design_that_fits_the_default(make_client: ClientFactory, memory_mb: int) -> None:
     client = make_client(MAX_REQUEST_MEMORY_MB=memory_mb)

@@ -27,6 +27,7 @@ from app.engine.synthesis import GeneralizedPlant, from_model, plant_from_dict, 
 from app.engine.synthesis.budget import SynthesisCost, estimate_sizes
 from app.engine.synthesis.budget import estimate as estimate_cost
 from app.engine.synthesis.compare import report
+from app.engine.synthesis.plant import check_roles
 
 
 def _design(plant: GeneralizedPlant, body: SynthesizeOptions) -> tuple[dict[str, Any], Any]:
@@ -72,6 +73,9 @@ def synthesize_for_model(session: Session, model_id: int, body: ModelSynthesizeR
                          settings: Settings | None = None) -> SynthesisRead:
     """Design for stored model ``model_id`` from its channel roles; store the controller (parent = the model)."""
     mrow = get_row(session, model_id)
+    # the roles against the stored channel names first: a bad request is a 422 naming the role,
+    # whatever the model's size (the budget below would otherwise answer 413 for it)
+    check_roles(mrow.inputs, mrow.outputs, body.roles, body.weights)
     # the lower estimate from the stored sizes first (state feedback when as many measurements as
     # states): a model far too large is refused before its arrays are read or its plant is built
     measured = body.roles.get("measured") if isinstance(body.roles, dict) else None

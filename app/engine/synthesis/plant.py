@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -379,17 +379,10 @@ def from_model(
     """
     roles = dict(roles or {})
     weights = dict(weights or {})
-    for key in roles:
-        if key not in ROLE_NAMES:
-            raise UnknownRoleError(f"unknown role {key!r}; the roles are {list(ROLE_NAMES)}", field=f"roles.{key}")
-    for key in weights:
-        if key not in WEIGHT_NAMES:
-            raise UnknownRoleError(f"unknown weight {key!r}; the weights are {list(WEIGHT_NAMES)}", field=f"weights.{key}")
-    r = _Roles.of(sys, roles, weights.get("performance"))
+    r, wp = _resolve_roles(sys, roles, weights)
     u_names, w_names, p_names, m_names = r.u_names, r.w_names, r.p_names, r.m_names
     iu, iw, ip, im, ic_out = r.iu, r.iw, r.ip, r.im, r.ic_out
     cut_in = r.cut_in
-    wp = _performance_weights(weights.get("performance"), p_names)
 
     A = np.array(sys.A)
     B, C, D = np.array(sys.B), np.array(sys.C), np.array(sys.D)
@@ -424,6 +417,51 @@ def from_model(
     )
 
 
+class _HasChannels(Protocol):
+    """Anything with channel names (a StateSpace, or a stored model's names alone)."""
+
+    @property
+    def inputs(self) -> Sequence[str]: ...
+
+    @property
+    def outputs(self) -> Sequence[str]: ...
+
+
+@dataclass(frozen=True)
+class _Channels:
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+
+
+def _resolve_roles(sys: _HasChannels, roles: Mapping[str, Any],
+                   weights: Mapping[str, Any]) -> tuple[_Roles, FloatArray]:
+    """The channels by role and the performance weights, validated (unknown keys, names, weights)."""
+    for key in roles:
+        if key not in ROLE_NAMES:
+            raise UnknownRoleError(f"unknown role {key!r}; the roles are {list(ROLE_NAMES)}", field=f"roles.{key}")
+    for key in weights:
+        if key not in WEIGHT_NAMES:
+            raise UnknownRoleError(f"unknown weight {key!r}; the weights are {list(WEIGHT_NAMES)}", field=f"weights.{key}")
+    r = _Roles.of(sys, roles, weights.get("performance"))
+    return r, _performance_weights(weights.get("performance"), r.p_names)
+
+
+def check_roles(inputs: Sequence[str], outputs: Sequence[str], roles: Mapping[str, Any] | None = None,
+                weights: Mapping[str, Any] | None = None) -> None:
+    """Check channel roles and weight keys against the channel names alone.
+
+    The same checks (and errors, with the same ``field``) as :func:`from_model`, without the
+    model's arrays: a service can refuse an unknown channel before it reads a large model or
+    estimates the cost of its synthesis.
+
+    Raises
+    ------
+    UnknownRoleError, UnknownChannelError, InvalidParameterError
+        As :func:`from_model`.
+    """
+    _resolve_roles(_Channels(tuple(inputs), tuple(outputs)), dict(roles or {}), dict(weights or {}))
+
+
 @dataclass(frozen=True)
 class _Roles:
     """The channels of a model by role: names and indices (control u, disturbance w,
@@ -441,7 +479,7 @@ class _Roles:
     cut_in: str
 
     @classmethod
-    def of(cls, sys: StateSpace, roles: Mapping[str, Any], pw: Any) -> _Roles:
+    def of(cls, sys: _HasChannels, roles: Mapping[str, Any], pw: Any) -> _Roles:
         """Resolve ``roles`` on ``sys`` (defaults: u, w, the weighted or y_t performance, every output)."""
 
         def index(names: list[str], role: str, available: Sequence[str], side: str) -> list[int]:
