@@ -24,16 +24,16 @@ import os
 import re
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+
+from tests.live import free_port, running_server
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -328,12 +328,6 @@ def test_the_runner_reports_a_wrong_expectation_and_a_failing_command(tmp_path: 
 
 # ---------------------------------------------------------------- the live tour
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture
 def live_server(tmp_path: Path) -> Iterator[str]:
     """``hilstab serve`` on a fresh SQLite database (reference models seeded)."""
@@ -342,36 +336,13 @@ def live_server(tmp_path: Path) -> Iterator[str]:
         pytest.skip(f"no hilstab console script beside {sys.executable}")
     env = {k: v for k, v in os.environ.items() if not k.startswith("HILSTAB_")}
     env.update(HILSTAB_DATA_DIR=str(tmp_path / "data"), HILSTAB_SEED_ON_START="true")
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
-    log = (tmp_path / "server.log").open("wb")
-    proc = subprocess.Popen(
-        [str(hilstab), "serve", "--upgrade", "--host", "127.0.0.1", "--port", str(port)],
-        env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-    )
+    port = free_port()
+    argv = [str(hilstab), "serve", "--upgrade", "--host", "127.0.0.1", "--port", str(port)]
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            if proc.poll() is not None:
-                pytest.fail(f"the server exited ({proc.returncode}):\n{(tmp_path / 'server.log').read_text()}")
-            try:
-                with urllib.request.urlopen(f"{url}/healthz", timeout=2) as r:
-                    if r.status == 200:
-                        break
-            except OSError:
-                pass
-            if time.monotonic() > deadline:
-                pytest.fail(f"the server did not answer /healthz in 60 s:\n{(tmp_path / 'server.log').read_text()}")
-            time.sleep(0.2)
-        yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
+        with running_server(argv, port, env, tmp_path / "server.log") as url:
+            yield url
+    except RuntimeError as exc:  # the README's own server command failed to start
+        pytest.fail(str(exc))
 
 
 def _stand_in_checkout(path: Path) -> set[str]:

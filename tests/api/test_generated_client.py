@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import importlib
 import os
-import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -25,6 +23,7 @@ import pytest
 
 from app.api.openapi import OPENAPI_PATH
 from tests.helpers import exact_poles, lightly_damped
+from tests.live import free_port, running_server
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "openapi" / "client-config.yaml"
@@ -49,45 +48,18 @@ def client_package(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
             del sys.modules[name]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """``http://127.0.0.1:<port>``: uvicorn on a fresh SQLite file, migrated and seeded at start."""
     data = tmp_path_factory.mktemp("server")
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "HILSTAB_DATABASE_URL": f"sqlite:///{data / 'hilstab.sqlite3'}",
            "HILSTAB_DATA_DIR": str(data), "HILSTAB_AUTO_UPGRADE": "true", "HILSTAB_SEED_ON_START": "true",
            "HILSTAB_AUTH_MODE": "none", "PYTHONPATH": str(ROOT)}
-    log = (data / "server.log").open("w")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "app.api.app:create_app", "--host", "127.0.0.1",
-         "--port", str(port), "--log-level", "warning"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                if httpx.get(f"{url}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            assert proc.poll() is None, (data / "server.log").read_text()
-            assert time.monotonic() < deadline, "the server did not start within 30 s"
-            time.sleep(0.1)
+    argv = [sys.executable, "-m", "uvicorn", "--factory", "app.api.app:create_app", "--host", "127.0.0.1",
+            "--port", str(port), "--log-level", "warning"]
+    with running_server(argv, port, env, data / "server.log", cwd=ROOT, timeout_s=30) as url:
         yield url
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
 
 
 def test_generated_client_against_a_live_server(client_package: Any, server: str) -> None:
