@@ -190,6 +190,24 @@ def _milling_W(setup: MillingSetup, speed_rpm: float, directions: tuple[str, ...
     return mean
 
 
+def milling_channels(sys: StateSpace, x_channel: tuple[str, str] | None, y_channel: tuple[str, str] | None,
+                     what: str) -> tuple[tuple[str, ...], StateSpace]:
+    """The directions present (``("x",)``, ``("y",)`` or both) and the model cut to their channels.
+
+    Raises InvalidParameterError for no direction (``field="milling.x_channel"``) or a channel
+    with a feedthrough D != 0 (``field="model"``), which ``what`` (the method, for the message)
+    cannot handle.
+    """
+    dirs = tuple(d for d, ch in (("x", x_channel), ("y", y_channel)) if ch is not None)
+    if not dirs:
+        raise InvalidParameterError("at least one direction is needed", field="milling.x_channel")
+    chans = [ch for ch in (x_channel, y_channel) if ch is not None]
+    sub = sys.select([c[0] for c in chans], [c[1] for c in chans])
+    if np.any(sub.D != 0):
+        raise InvalidParameterError(f"{what} needs strictly proper channels (D = 0)", field="model")
+    return dirs, sub
+
+
 def milling_stability(
     sys: StateSpace,
     setup: MillingSetup,
@@ -210,13 +228,7 @@ def milling_stability(
     """
     if spindle_speed_rpm <= 0 or depth < 0:
         raise InvalidParameterError("speed must be > 0 and depth >= 0", field="spindle_speed_rpm")
-    dirs = tuple(d for d, ch in (("x", x_channel), ("y", y_channel)) if ch is not None)
-    if not dirs:
-        raise InvalidParameterError("at least one direction is needed", field="milling.x_channel")
-    chans = [ch for ch in (x_channel, y_channel) if ch is not None]
-    sub = sys.select([c[0] for c in chans], [c[1] for c in chans])
-    if np.any(sub.D != 0):
-        raise InvalidParameterError("the delay check needs strictly proper channels (D = 0)", field="model")
+    dirs, sub = milling_channels(sys, x_channel, y_channel, "the delay check")
     tau = 60.0 / (setup.teeth * spindle_speed_rpm)
     m = _steps_for(sub, tau, steps)
     W = _milling_W(setup, spindle_speed_rpm, dirs)

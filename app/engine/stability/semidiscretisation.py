@@ -61,6 +61,7 @@ from app.engine.core.errors import InvalidParameterError, NotConvergedError
 from app.engine.core.statespace import ComplexArray, FloatArray, StateSpace
 from app.engine.core.threads import blas_threads
 from app.engine.stability.bmax import check_stable
+from app.engine.stability.delay import milling_channels
 from app.engine.stability.milling import MillingSetup, milling_lobes
 
 #: The values m is rounded up to (a chart then has a handful of batches).
@@ -113,13 +114,7 @@ def milling_plant(sys: StateSpace, x_channel: tuple[str, str] | None, y_channel:
     UnstableModelError
         A pole with Re >= 0.
     """
-    dirs = tuple(d for d, ch in (("x", x_channel), ("y", y_channel)) if ch is not None)
-    if not dirs:
-        raise InvalidParameterError("at least one direction is needed", field="milling.x_channel")
-    chans = [ch for ch in (x_channel, y_channel) if ch is not None]
-    sub = sys.select([c[0] for c in chans], [c[1] for c in chans])
-    if np.any(sub.D != 0):
-        raise InvalidParameterError("semi-discretisation needs strictly proper channels (D = 0)", field="model")
+    dirs, sub = milling_channels(sys, x_channel, y_channel, "semi-discretisation")
     poles = check_stable(sub, "a milling chart")
     f = np.abs(poles) / (2 * np.pi)
     if mode_cutoff_hz is not None:

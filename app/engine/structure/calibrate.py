@@ -338,6 +338,23 @@ def _check_identifiable(ps: Sequence[Parameter], x0: FloatArray, lower: FloatArr
             "drop one, add targets they affect differently, or give a regularisation weight", field="parameters")
 
 
+def _least_squares(fun: Any, x0: Any, lower: Any, upper: Any, max_evaluations: int,
+                   **options: Any) -> scipy.optimize.OptimizeResult:
+    """Bounded trust-region least squares; a rig made invalid by a trial point or no convergence
+    within ``max_evaluations`` is refused naming ``parameters``."""
+    try:
+        sol = scipy.optimize.least_squares(fun, x0, bounds=(lower, upper), max_nfev=max_evaluations, method="trf",
+                                           **options)
+    except EngineError as exc:
+        raise InvalidParameterError(
+            f"a trial parameter set made the rig invalid ({exc.detail}); narrow the bounds", field="parameters"
+        ) from None
+    if sol.status == 0:
+        raise NotConvergedError(f"calibration did not converge in {max_evaluations} model evaluations",
+                                field="parameters")
+    return sol
+
+
 def calibrate(
     desc: RigDescription,
     targets: Any,
@@ -391,16 +408,8 @@ def calibrate(
     if regularisation == 0 and len(ps) > 1:
         _check_identifiable(ps, obj.x0, obj.lower, obj.upper, obj.scale,
                             lambda x: obj.weights * obj.quantities(x) / obj.denom)
-    try:
-        sol = scipy.optimize.least_squares(obj.residuals, obj.x0, bounds=(obj.lower, obj.upper), x_scale=obj.scale,
-                                           diff_step=1e-6, max_nfev=max_evaluations, method="trf")
-    except EngineError as exc:
-        raise InvalidParameterError(
-            f"a trial parameter set made the rig invalid ({exc.detail}); narrow the bounds", field="parameters"
-        ) from None
-    if sol.status == 0:
-        raise NotConvergedError(f"calibration did not converge in {max_evaluations} model evaluations",
-                                field="parameters")
+    sol = _least_squares(obj.residuals, obj.x0, obj.lower, obj.upper, max_evaluations, x_scale=obj.scale,
+                         diff_step=1e-6)
     x = np.clip(sol.x, obj.lower, obj.upper)
     m, match = obj.model_at(x)
     low_mac = [(t, mac) for t, (_, mac) in match.items() if mac < MIN_MAC]
@@ -711,16 +720,8 @@ def calibrate_frf(
         r = (sh.Gm - response(x)) / sh.sigma
         return np.sqrt(2.0) * np.concatenate([r.real, r.imag])
 
-    try:
-        sol = scipy.optimize.least_squares(fun, np.zeros(len(ps)), bounds=(lo, hi), diff_step=FRF_LOG_STEP, ftol=1e-10,
-                                           max_nfev=max_evaluations, method="trf", x_scale="jac")
-    except EngineError as exc:
-        raise InvalidParameterError(
-            f"a trial parameter set made the rig invalid ({exc.detail}); narrow the bounds", field="parameters"
-        ) from None
-    if sol.status == 0:
-        raise NotConvergedError(f"calibration did not converge in {max_evaluations} model evaluations",
-                                field="parameters")
+    sol = _least_squares(fun, np.zeros(len(ps)), lo, hi, max_evaluations, diff_step=FRF_LOG_STEP, ftol=1e-10,
+                         x_scale="jac")
     x = np.clip(sol.x, lo, hi)
     values = v0 * np.exp(x)
     chi0 = chi_square(sh.Gm - sh.G0, sh.sigma)
