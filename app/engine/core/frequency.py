@@ -233,7 +233,11 @@ def frequency_response(
 def frequency_grid(
     omega_min: float, omega_max: float, points: int, spacing: Literal["log", "linear"] = "log"
 ) -> FloatArray:
-    """A frequency grid in rad/s, validated (``field`` names the bad parameter)."""
+    """A frequency grid in rad/s, validated (``field`` names the bad parameter).
+
+    ``points`` values from ``omega_min`` to ``omega_max`` (both exactly), log or linearly
+    spaced; a one-point grid is ``[omega_min]`` on either spacing (numpy's convention).
+    """
     for name, v in (("omega_min", omega_min), ("omega_max", omega_max)):
         if not np.isfinite(v):
             raise NonFiniteError(f"{name} must be finite", field=name)
@@ -253,7 +257,8 @@ def frequency_grid(
         grid = np.logspace(np.log10(omega_min), np.log10(omega_max), points)
         # 10**log10(x) is not always x: make the ends exactly the values asked for
         grid[0] = omega_min
-        grid[-1] = omega_max
+        if points > 1:
+            grid[-1] = omega_max
         return grid
     return np.linspace(omega_min, omega_max, points)
 

@@ -108,3 +108,20 @@ def test_frequency_grid_spacing_refusal_names_the_value() -> None:
     with pytest.raises(InvalidParameterError, match=r"^spacing must be 'log' or 'linear', not 'cubic'$") as exc:
         frequency_grid(1.0, 2.0, 3, "cubic")  # type: ignore[arg-type]
     assert exc.value.field == "spacing"
+
+
+@pytest.mark.parametrize("spacing", ["log", "linear"])
+def test_one_point_grid_is_omega_min_on_either_spacing(spacing: str) -> None:
+    """The documented convention (numpy's linspace/logspace): one point is omega_min."""
+    assert frequency_grid(2.0, 7.0, 1, spacing).tolist() == [2.0]  # type: ignore[arg-type]
+    assert frequency_grid(2.0, 2.0, 1, spacing).tolist() == [2.0]  # type: ignore[arg-type]
+
+
+def test_linear_grid_ends_and_refusal() -> None:
+    grid = frequency_grid(0.3, 1.7, 8, "linear")
+    np.testing.assert_allclose(np.diff(grid), 0.2, rtol=1e-12)
+    assert grid[0] == 0.3 and grid[-1] == 1.7
+    assert frequency_grid(0.0, 2.0, 3, "linear").tolist() == [0.0, 1.0, 2.0]
+    with pytest.raises(InvalidParameterError, match="^omega_min must be >= 0$") as exc:
+        frequency_grid(-1.0, 2.0, 3, "linear")
+    assert exc.value.field == "omega_min"
