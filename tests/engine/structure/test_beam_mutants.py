@@ -229,3 +229,20 @@ def test_modal_damping_on_a_two_mass_chain_in_closed_form() -> None:
     free = modal_damping(M, np.array([[1.0, -1.0], [-1.0, 1.0]]) - 1e-15 * np.eye(2), [0.5, 0.1])
     ones = np.ones(2)
     assert abs(ones @ free @ ones) < 1e-12  # the rigid mode (round-off negative w2) stays undamped
+
+
+def test_shape_vector_tolerance_is_relative_to_the_length() -> None:
+    # 1e-9 of a 10 m structure is 1e-8 m: a point 5e-9 m past the tip is the tip
+    chain = BeamChain.from_segments([4.0, 6.0], [2, 3], [1.0, 1.0], [1.0, 1.0])
+    tip = np.zeros(chain.n_dofs)
+    tip[-2] = 1.0
+    np.testing.assert_array_equal(chain.shape_vector(10.0 + 5e-9), tip)
+    with pytest.raises(InvalidParameterError):
+        chain.shape_vector(10.0 + 2e-8)
+
+
+def test_reduce_dofs_returns_float_matrices_for_integer_input() -> None:
+    A = np.arange(16).reshape(4, 4)
+    Mr, Kr, _ = reduce_dofs(A, A.T, [1])
+    assert Mr.dtype == np.float64 and Kr.dtype == np.float64
+    np.testing.assert_array_equal(Kr, A.T[np.ix_([0, 2, 3], [0, 2, 3])])
