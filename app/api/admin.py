@@ -41,7 +41,7 @@ def _token_dict(info: Any) -> dict[str, Any]:
         return None if t is None else t.isoformat()
 
     return {"id": info.id, "name": info.name, "scope": info.scope, "created_at": iso(info.created_at),
-            "last_used_at": iso(info.last_used_at), "revoked_at": iso(info.revoked_at)}
+            "last_used_at": iso(info.last_used_at), "revoked_at": iso(info.revoked_at), "session_id": info.session_id}
 
 
 def token_operation(settings: Settings, action: str, name: str = "", scope: str = "read") -> dict[str, Any]:

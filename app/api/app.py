@@ -21,7 +21,7 @@ from pydantic import BaseModel, Field
 from sqlalchemy import text
 
 import app as app_pkg
-from app.api.auth import make_token_check
+from app.api.auth import install_log_redaction, make_token_check
 from app.api.deps import require_token
 from app.api.docs_assets import install_docs
 from app.api.errors import ERROR_RESPONSES, ErrorResponse, error_response, install_error_handlers
@@ -103,6 +103,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     application.state.sessionmaker = sessionmaker
     application.state.schema_revision = None
 
+    install_log_redaction()  # share links are tokens in paths: never in the access log
     install_error_handlers(application)
     install_openapi(application)
     install_docs(application, f"{API_PREFIX}/openapi.json")

@@ -20,6 +20,7 @@ from app.domains.reduction.endpoints import router as reduction_router
 from app.domains.rigs.endpoints import router as rigs_router
 from app.domains.sessions.endpoints import router as sessions_router
 from app.domains.synthesis.endpoints import router as synthesis_router
+from app.domains.tokens.endpoints import router as tokens_router
 
 ROUTERS: list[APIRouter] = [
     models_router,
@@ -35,4 +36,5 @@ ROUTERS: list[APIRouter] = [
     sessions_router,
     approvals_router,
     jobs_router,
+    tokens_router,
 ]

@@ -30,8 +30,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     add_json_flag(c)
     c.set_defaults(func=cmd_token, action="create")
     ls = sub.add_parser("list", help="the tokens (names, scopes, times; never the tokens)",
-                        description="List the stored tokens: name, scope, created and last-used times. "
-                                    "The tokens themselves are never stored, only their SHA-256.")
+                        description="List the stored tokens and session share links: name, scope, created and "
+                                    "last-used times. The tokens themselves are never stored, only their SHA-256.")
     add_json_flag(ls)
     ls.set_defaults(func=cmd_token, action="list", name="", scope="read")
     r = sub.add_parser("revoke", help="revoke a token by name",
@@ -47,8 +47,8 @@ def _human(result: Mapping[str, Any], action: str) -> str:
                 f"(token {result['name']!r}, scope {result['scope']}: shown once, only its hash is stored)")
     if action == "revoke":
         return f"revoked {result['name']!r} at {result['revoked_at']}"
-    rows = [[t["name"], t["scope"], t["created_at"], t["last_used_at"] or "-", t["revoked_at"] or "-"]
-            for t in result["tokens"]]
+    rows = [[t["name"], t["scope"] if t.get("session_id") is None else f"read (session {t['session_id']})",
+             t["created_at"], t["last_used_at"] or "-", t["revoked_at"] or "-"] for t in result["tokens"]]
     return table(["name", "scope", "created", "last used", "revoked"], rows) if rows else "no tokens"
 
 

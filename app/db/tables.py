@@ -214,8 +214,8 @@ ALL_TABLES = [Model, Rig, Measurement, MeasurementSet, Controller, AnalysisResul
 class DesignSession(Base):
     """A named browser design workspace (issue 11): what is in view, K_D, requirements, notes.
 
-    ``state`` is the page's own JSON (validated in the sessions domain); ``share_token``
-    (unguessable, URL-safe) opens the session read-only at ``/ui/shared/{token}``.
+    ``state`` is the page's own JSON (validated in the sessions domain). Its read-only share
+    links are :class:`ApiToken` rows bound to it (``session_id``), stored hashed.
     """
 
     __tablename__ = "design_sessions"
@@ -224,7 +224,6 @@ class DesignSession(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     name: Mapped[str] = mapped_column(String(200), index=True)
     state: Mapped[dict[str, Any]] = mapped_column(JSONType)
-    share_token: Mapped[str | None] = mapped_column(String(64), unique=True, nullable=True)
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
@@ -304,7 +303,8 @@ class ApiToken(Base):
 
     ``scope`` is ``read`` (GET), ``write`` (also POST/PUT/PATCH/DELETE) or ``admin`` (also
     token management). ``revoked_at`` set: the token no longer authenticates (the row stays,
-    so ``hilstab token list`` shows what was revoked and when).
+    so ``hilstab token list`` shows what was revoked and when). ``session_id`` set: a share
+    link of that design session (scope ``read``; it opens only that session, never the API).
     """
 
     __tablename__ = "api_tokens"
@@ -320,3 +320,6 @@ class ApiToken(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     last_used_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
     revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime, nullable=True)
+    session_id: Mapped[int | None] = mapped_column(
+        ForeignKey("design_sessions.id", ondelete="CASCADE"), nullable=True, index=True
+    )

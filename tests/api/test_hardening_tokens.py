@@ -7,6 +7,7 @@ import json
 import logging
 import sqlite3
 from pathlib import Path
+from typing import Any
 
 import pytest
 from sqlalchemy import create_engine, text
@@ -142,3 +143,102 @@ def test_postgresql_backup_prints_pg_dump(monkeypatch: pytest.MonkeyPatch, capsy
     assert code == 0 and out.startswith("pg_dump --format=custom") and "postgresql://hil@db.example:5432/hilstab" in out
     code, out, _ = _cli(capsys, "db", "restore", "dump.pgc")
     assert code == 0 and out.startswith("pg_restore --clean")
+
+
+def _bearer(tok: str) -> dict[str, str]:
+    return {"Authorization": f"Bearer {tok}"}
+
+
+def _is_error(r: Any, status: int, code: str, field: str | None) -> None:
+    assert r.status_code == status, r.text
+    body = r.json()
+    assert set(body) == {"error", "detail", "field"} and body["error"] == code and body["field"] == field, body
+
+
+def test_token_endpoints_scopes_401_and_403(make_client: ClientFactory, database_url: str, row_counts: Any,
+                                            monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+                                            caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.DEBUG)
+    client = make_client(AUTH_MODE="token", API_TOKEN=ADMIN)
+    made: dict[str, dict[str, Any]] = {}
+    for scope in ("read", "write", "admin"):
+        r = client.post("/api/v1/tokens", json={"name": f"http-{scope}", "scope": scope}, headers=_bearer(ADMIN))
+        assert r.status_code == 201, r.text
+        assert r.headers["cache-control"] == "no-store" and r.headers["location"] == f"/api/v1/tokens/{r.json()['id']}"
+        made[scope] = r.json()
+        assert made[scope]["token"].startswith("hst_") and made[scope]["scope"] == scope
+        assert made[scope]["session_id"] is None and made[scope]["revoked_at"] is None
+    tok = {s: m["token"] for s, m in made.items()}
+    model = {"name": "m", "A": [[-1]], "B": [[1]], "C": [[1]], "D": [[0]]}
+    # read: reads, never writes, never manages tokens
+    assert client.get("/api/v1/models", headers=_bearer(tok["read"])).status_code == 200
+    r = client.post("/api/v1/models", json=model, headers=_bearer(tok["read"]))
+    _is_error(r, 403, "Forbidden", "Authorization")
+    assert "'read'" in r.json()["detail"] and "'write'" in r.json()["detail"]
+    # write: writes, never manages tokens (not even reading the list)
+    assert client.post("/api/v1/models", json=model, headers=_bearer(tok["write"])).status_code == 201
+    for method, path, body in (("GET", "/api/v1/tokens", None), ("POST", "/api/v1/tokens", {"name": "x", "scope": "read"}),
+                               ("GET", f"/api/v1/tokens/{made['read']['id']}", None),
+                               ("DELETE", f"/api/v1/tokens/{made['read']['id']}", None)):
+        for scope in ("read", "write"):
+            r = client.request(method, path, json=body, headers=_bearer(tok[scope]))
+            _is_error(r, 403, "Forbidden", "Authorization")
+            assert "needs 'admin'" in r.json()["detail"], r.json()
+    # no token or a wrong one: 401 with WWW-Authenticate, the same shape
+    for headers in ({}, _bearer("hst_" + "x" * 43), _bearer(ADMIN + "x"), {"Authorization": f"Basic {ADMIN}"}):
+        r = client.get("/api/v1/tokens", headers=headers)
+        _is_error(r, 401, "Unauthorized", "Authorization")
+        assert r.headers["www-authenticate"] == "Bearer"
+    # admin (a made one, not only HILSTAB_API_TOKEN) manages tokens; the list never shows a token
+    listed = client.get("/api/v1/tokens", headers=_bearer(tok["admin"]))
+    assert listed.status_code == 200 and listed.json()["total"] == 3
+    assert [t["name"] for t in listed.json()["items"]] == ["http-read", "http-write", "http-admin"]
+    assert all("token" not in t for t in listed.json()["items"]) and "hst_" not in listed.text
+    used = {t["name"]: t["last_used_at"] for t in listed.json()["items"]}
+    assert all(used[f"http-{s}"] is not None for s in ("read", "write", "admin"))
+    got = client.get(f"/api/v1/tokens/{made['write']['id']}", headers=_bearer(tok["admin"]))
+    assert got.status_code == 200 and got.json()["name"] == "http-write" and "token" not in got.json()
+    # refusals name the field and write nothing
+    before = row_counts()
+    for body, status, field in (({"name": "", "scope": "read"}, 422, "name"), ({"name": "x", "scope": "root"}, 422, "scope"),
+                                ({"name": "x" * 101, "scope": "read"}, 422, "name"), ({"name": "x"}, 422, "scope"),
+                                ({"name": "a\x00b", "scope": "read"}, 422, "name"),
+                                ({"name": "x", "scope": "read", "extra": 1}, 422, "extra"),
+                                ({"name": "http-read", "scope": "admin"}, 409, "name")):
+        r = client.post("/api/v1/tokens", json=body, headers=_bearer(tok["admin"]))
+        assert r.status_code == status and r.json()["field"] == field, (body, r.text)
+    for path in ("/api/v1/tokens/999999", "/api/v1/tokens/0"):
+        r = client.delete(path, headers=_bearer(tok["admin"]))
+        assert r.status_code in (404, 422) and r.json()["field"] in ("id", "token_id"), r.text
+    assert row_counts() == before
+    # revoke over HTTP: refused at once, the record stays; idempotent
+    r = client.delete(f"/api/v1/tokens/{made['write']['id']}", headers=_bearer(tok["admin"]))
+    assert r.status_code == 200 and r.json()["revoked_at"] is not None
+    again = client.delete(f"/api/v1/tokens/{made['write']['id']}", headers=_bearer(tok["admin"]))
+    assert again.json()["revoked_at"] == r.json()["revoked_at"]
+    _is_error(client.get("/api/v1/models", headers=_bearer(tok["write"])), 401, "Unauthorized", "Authorization")
+    # the CLI sees the same table: what HTTP made and revoked, and what it makes is usable over HTTP
+    monkeypatch.setenv("HILSTAB_DATABASE_URL", database_url)
+    code, out, _ = _cli(capsys, "token", "list", "--json")
+    cli = {t["name"]: t for t in json.loads(out)["tokens"]}
+    assert code == 0 and set(cli) == {"http-read", "http-write", "http-admin"} and cli["http-write"]["revoked_at"]
+    code, out, _ = _cli(capsys, "token", "create", "--name", "cli-read", "--scope", "read", "--json")
+    cli_token = json.loads(out)["token"]
+    assert client.get("/api/v1/models", headers=_bearer(cli_token)).status_code == 200
+    assert "cli-read" in [t["name"] for t in client.get("/api/v1/tokens", headers=_bearer(ADMIN)).json()["items"]]
+    code, _, _ = _cli(capsys, "token", "revoke", "http-read")
+    assert code == 0
+    _is_error(client.get("/api/v1/models", headers=_bearer(tok["read"])), 401, "Unauthorized", "Authorization")
+    for t in (*tok.values(), cli_token, ADMIN):
+        assert t not in caplog.text
+
+
+def test_token_endpoints_without_auth_mode(client: Any) -> None:
+    """With ``HILSTAB_AUTH_MODE=none`` (loopback only) tokens can be prepared before switching to token mode."""
+    r = client.post("/api/v1/tokens", json={"name": "later", "scope": "write"})
+    assert r.status_code == 201 and r.json()["token"].startswith("hst_")
+    assert client.get("/api/v1/tokens").json()["items"][0]["name"] == "later"
+    # a cross-site page cannot mint one (the guard's Origin check covers this route like any write)
+    r = client.post("/api/v1/tokens", json={"name": "evil", "scope": "admin"}, headers={"Origin": "https://evil.example"})
+    assert r.status_code == 403 and r.json()["error"] == "CrossSiteRequest"
+    assert client.get("/api/v1/tokens").json()["total"] == 1

@@ -31,15 +31,18 @@ def test_create_get_list_update_delete(client: TestClient) -> None:
     assert gone.status_code == 404 and gone.json()["field"] == "id"
 
 
-def test_share_link_is_unguessable_stable_and_read_only(client: TestClient) -> None:
+def test_share_link_is_unguessable_and_read_only(client: TestClient) -> None:
     sid = client.post("/api/v1/sessions", json={"name": "s", "state": STATE}).json()["id"]
-    a = client.post(f"/api/v1/sessions/{sid}/share").json()["url"]
+    first = client.post(f"/api/v1/sessions/{sid}/share")
+    assert first.status_code == 201 and first.headers["cache-control"] == "no-store"
+    a = first.json()["url"]
     b = client.post(f"/api/v1/sessions/{sid}/share").json()["url"]
-    assert a == b and a.startswith("/ui/shared/")
+    assert a != b and a.startswith("/ui/shared/")  # a new link on every call (tokens are stored hashed only)
     token = a.rsplit("/", 1)[1]
-    assert len(token) >= 40 and str(sid) != token
+    assert len(token) >= 40 and str(sid) != token and first.json()["token"] == token
     other = client.post("/api/v1/sessions", json={"name": "t", "state": STATE}).json()["id"]
-    assert client.post(f"/api/v1/sessions/{other}/share").json()["url"] != a  # one token per session
+    assert client.post(f"/api/v1/sessions/{other}/share").json()["url"] not in (a, b)
+    assert client.get(f"/api/v1/shared-sessions/{b.rsplit('/', 1)[1]}").status_code == 200
     view = client.get(f"/api/v1/shared-sessions/{token}").json()
     assert view["state"] == STATE and view["read_only"] is True and "id" not in view
     assert client.get(f"/api/v1/sessions/{sid}").json()["shared"] is True

@@ -1,4 +1,4 @@
-"""``/api/v1/sessions``, ``/api/v1/shared-sessions/{token}`` and the rig design endpoints."""
+"""``/api/v1/sessions`` (with their share links), ``/api/v1/shared-sessions/{token}`` and the rig design endpoints."""
 
 from __future__ import annotations
 
@@ -19,13 +19,16 @@ from app.domains.sessions.schemas import (
     SessionList,
     SessionRead,
     SessionUpdate,
+    ShareCreated,
     SharedSessionRead,
+    ShareList,
     ShareRead,
 )
 
 router = APIRouter(tags=["sessions"])
 
 SessionId = Annotated[int, path_id("Session id.")]
+ShareId = Annotated[int, path_id("Share link id.")]
 Token = Annotated[str, Path(min_length=1, max_length=200, description="The share token of a read-only link.")]
 
 
@@ -53,7 +56,7 @@ def list_sessions(
 @router.get("/sessions/{session_id}", response_model=SessionRead)
 def get_session(session_id: SessionId, session: SessionDep) -> SessionRead:
     """A design session with its state."""
-    return service.read(service.get_row(session, session_id))
+    return service.read(session, service.get_row(session, session_id))
 
 
 @router.put("/sessions/{session_id}", response_model=SessionRead)
@@ -64,15 +67,30 @@ def put_session(session_id: SessionId, body: SessionUpdate, session: SessionDep)
 
 @router.delete("/sessions/{session_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_session(session_id: SessionId, session: SessionDep) -> Response:
-    """Delete a session (its share link stops working)."""
+    """Delete a session (its share links stop working and are deleted)."""
     service.delete(session, session_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.post("/sessions/{session_id}/share", response_model=ShareRead)
-def share_session(session_id: SessionId, session: SessionDep) -> ShareRead:
-    """A read-only link to the session (an unguessable token; the same link on every call)."""
-    return service.share(session, session_id)
+@router.post("/sessions/{session_id}/share", status_code=status.HTTP_201_CREATED, response_model=ShareCreated)
+def share_session(session_id: SessionId, session: SessionDep, response: Response) -> ShareCreated:
+    """A new read-only link to the session: a token bound to it (scope read), shown once, stored hashed."""
+    created = service.share(session, session_id)
+    response.headers["Cache-Control"] = "no-store"
+    response.headers["Location"] = f"/api/v1/sessions/{session_id}/shares/{created.id}"
+    return created
+
+
+@router.get("/sessions/{session_id}/shares", response_model=ShareList)
+def list_shares(session_id: SessionId, session: SessionDep, settings: SettingsDep, page: PageDep) -> ShareList:
+    """The session's share links (revoked ones too, with their times), oldest first; never their tokens."""
+    return service.list_shares(session, settings, session_id, limit=page.limit, offset=page.offset)
+
+
+@router.delete("/sessions/{session_id}/shares/{share_id}", response_model=ShareRead)
+def revoke_share(session_id: SessionId, share_id: ShareId, session: SessionDep) -> ShareRead:
+    """Revoke a share link: it stops opening the session at once (the record stays, with its time)."""
+    return service.revoke_share(session, session_id, share_id)
 
 
 @router.get("/shared-sessions/{token}", response_model=SharedSessionRead)

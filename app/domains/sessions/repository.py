@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.tables import DesignSession
@@ -14,10 +13,6 @@ SESSIONS: Repository[DesignSession] = Repository(DesignSession, "session")
 get = SESSIONS.get
 add = SESSIONS.add
 delete = SESSIONS.delete
-
-
-def by_token(session: Session, token: str) -> DesignSession | None:
-    return session.scalars(select(DesignSession).where(DesignSession.share_token == token)).first()
 
 
 def list_page(session: Session, *, name_contains: str | None, limit: int, offset: int,

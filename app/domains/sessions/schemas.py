@@ -37,7 +37,7 @@ class SessionRead(BaseModel):
     name: str
     state: dict[str, Any]
     url: str
-    shared: bool = Field(description="A read-only share link exists.")
+    shared: bool = Field(description="A read-only share link that is not revoked exists.")
     created_at: datetime
     updated_at: datetime
 
@@ -60,7 +60,28 @@ class SessionList(BaseModel):
 
 
 class ShareRead(BaseModel):
-    url: str = Field(description="The read-only page: /ui/shared/{token} (the token is unguessable).")
+    """A share link as listed: never its token (only the token's SHA-256 is stored)."""
+
+    id: int = Field(description="The link's id (revoke it with DELETE /api/v1/sessions/{id}/shares/{share_id}).")
+    session_id: int
+    name: str = Field(description="The link's name in the token list (share:session-{id}:...).")
+    created_at: datetime
+    last_used_at: datetime | None = Field(description="When the link last opened the session (to the minute).")
+    revoked_at: datetime | None = Field(description="When it was revoked (null: it works).")
+
+
+class ShareCreated(ShareRead):
+    """A new share link: its token and page are in this answer only."""
+
+    url: str = Field(description="The read-only page: /ui/shared/{token}.")
+    token: str = Field(description="The link's token (hss_ and 256 random bits), shown once.")
+
+
+class ShareList(BaseModel):
+    items: list[ShareRead]
+    total: int
+    limit: int
+    offset: int
 
 
 class SharedSessionRead(BaseModel):

@@ -1,16 +1,18 @@
 """Design sessions: stored browser workspaces and their read-only share links.
 
 A session is a name and the page's ``state`` JSON (what is in view, K_D, requirement
-values, overlays, notes); ``/ui/sessions/{id}`` restores it. ``share`` gives the session
-an unguessable token (``secrets.token_urlsafe``, 256 bits); ``/ui/shared/{token}`` opens
-it through ``/api/v1/shared-sessions/{token}``, which answers reads and refuses every
-write with 403 ``ReadOnlySession``. Services flush, the request's session commits.
+values, overlays, notes); ``/ui/sessions/{id}`` restores it. ``share`` makes a share link:
+a token of the token machinery (:mod:`app.domains.tokens.service`, ``hss_`` and 256 random
+bits, stored only as its SHA-256) with scope ``read`` bound to the session.
+``/ui/shared/{token}`` opens it through ``/api/v1/shared-sessions/{token}``, which answers
+reads of that session and refuses every write with 403 ``ReadOnlySession``; the link
+grants nothing else (it is never a bearer token). Links are listed and revoked per
+session; deleting the session deletes them. Services flush, the request's session commits.
 """
 
 from __future__ import annotations
 
 import json
-import secrets
 from typing import Any
 
 from sqlalchemy.orm import Session
@@ -33,9 +35,13 @@ from app.domains.sessions.schemas import (
     SessionRead,
     SessionSummary,
     SessionUpdate,
+    ShareCreated,
     SharedSessionRead,
+    ShareList,
     ShareRead,
 )
+from app.domains.tokens import service as tokens
+from app.domains.tokens.service import TokenInfo
 from app.domains.validation import MAX_ID
 
 #: Largest stored state, bytes of compact JSON (a view, not a data store).
@@ -83,9 +89,10 @@ def _check_state(state: dict[str, Any]) -> dict[str, Any]:
 get_row = repo.SESSIONS.get_or_404
 
 
-def read(row: DesignSession) -> SessionRead:
+def read(session: Session, row: DesignSession) -> SessionRead:
+    shared = row.id in tokens.active_share_sessions(session, [row.id])
     return SessionRead(id=row.id, name=row.name, state=dict(row.state), url=session_url(row.id),
-                       shared=row.share_token is not None, created_at=row.created_at, updated_at=row.updated_at)
+                       shared=shared, created_at=row.created_at, updated_at=row.updated_at)
 
 
 def create(session: Session, body: SessionCreate) -> SessionCreated:
@@ -99,11 +106,13 @@ def update(session: Session, session_id: int, body: SessionUpdate) -> SessionRea
     row.state = _check_state(body.state)
     row.updated_at = utcnow()
     session.flush()
-    return read(row)
+    return read(session, row)
 
 
 def delete(session: Session, session_id: int) -> None:
-    repo.delete(session, get_row(session, session_id))
+    row = get_row(session, session_id)
+    tokens.delete_shares(session, session_id)  # its share links stop working with it
+    repo.delete(session, row)
 
 
 def list_page(session: Session, settings: Settings, *, name_contains: str | None, limit: int,
@@ -111,25 +120,47 @@ def list_page(session: Session, settings: Settings, *, name_contains: str | None
     if limit > settings.MAX_PAGE_SIZE:
         raise InvalidRequestError(f"limit must be at most {settings.MAX_PAGE_SIZE}", field="limit")
     rows, total = repo.list_page(session, name_contains=name_contains, limit=limit, offset=offset)
+    shared = tokens.active_share_sessions(session, [r.id for r in rows])
     items = [SessionSummary(id=r.id, name=r.name, page=r.state.get("page"), url=session_url(r.id),
-                            shared=r.share_token is not None, created_at=r.created_at, updated_at=r.updated_at)
+                            shared=r.id in shared, created_at=r.created_at, updated_at=r.updated_at)
              for r in rows]
     return SessionList(items=items, total=total, limit=limit, offset=offset)
 
 
-def share(session: Session, session_id: int) -> ShareRead:
-    """The session's read-only link; the same link on every call (one token per session)."""
-    row = get_row(session, session_id)
-    if row.share_token is None:
-        row.share_token = secrets.token_urlsafe(32)
-        session.flush()
-    return ShareRead(url=share_url(row.share_token))
+def _share_read(info: TokenInfo) -> ShareRead:
+    assert info.session_id is not None
+    return ShareRead(id=info.id, session_id=info.session_id, name=info.name, created_at=info.created_at,
+                     last_used_at=info.last_used_at, revoked_at=info.revoked_at)
+
+
+def share(session: Session, session_id: int) -> ShareCreated:
+    """A new read-only link to the session; its token is in the answer only (stored as its SHA-256)."""
+    get_row(session, session_id)
+    info, token = tokens.create_share(session, session_id)
+    return ShareCreated(**_share_read(info).model_dump(), url=share_url(token), token=token)
+
+
+def list_shares(session: Session, settings: Settings, session_id: int, *, limit: int, offset: int) -> ShareList:
+    """The session's share links (revoked ones too), oldest first; never their tokens."""
+    if limit > settings.MAX_PAGE_SIZE:
+        raise InvalidRequestError(f"limit must be at most {settings.MAX_PAGE_SIZE}", field="limit")
+    get_row(session, session_id)
+    infos, total = tokens.list_page(session, session_id=session_id, limit=limit, offset=offset)
+    return ShareList(items=[_share_read(i) for i in infos], total=total, limit=limit, offset=offset)
+
+
+def revoke_share(session: Session, session_id: int, share_id: int) -> ShareRead:
+    """Revoke one share link of the session (it stops working at once); idempotent."""
+    get_row(session, session_id)
+    return _share_read(tokens.revoke_id(session, share_id, session_id=session_id))
 
 
 def _shared_row(session: Session, token: str) -> DesignSession:
-    row = repo.by_token(session, token) if 16 <= len(token) <= 64 else None
+    session_id = tokens.shared_session_id(session, token)
+    row = repo.get(session, session_id) if session_id is not None else None
     if row is None:
-        raise NotFoundError("no session is shared under this link (it may have been deleted)", field="token")
+        raise NotFoundError("no session is shared under this link (it may have been revoked or the session "
+                            "deleted)", field="token")
     return row
 
 
