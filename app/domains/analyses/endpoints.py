@@ -6,12 +6,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import AnalysisId, PageDep, id_filter
 from app.domains.analyses import service
 from app.domains.analyses.schemas import AnalysisDetail, AnalysisList
 
-router = APIRouter(prefix="/analyses", tags=["analyses"])
+router = APIRouter(prefix="/analyses", tags=["analyses"], route_class=BodyRoute)
 
 
 @router.get("", response_model=AnalysisList)

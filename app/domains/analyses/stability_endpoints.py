@@ -7,6 +7,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import ModelId, RigId
 from app.domains.analyses import stability_service as service
@@ -24,7 +25,7 @@ from app.domains.analyses.stability_schemas import (
 from app.domains.jobs.endpoints import JOB_ACCEPTED, run_as_job
 from app.domains.rigs.service import checked_description
 
-router = APIRouter(tags=["stability"])
+router = APIRouter(tags=["stability"], route_class=BodyRoute)
 
 @router.post("/models/{model_id}/stability", response_model=StabilityRead)
 def model_stability(model_id: ModelId, body: StabilityRequest, session: SessionDep) -> dict[str, Any]:

@@ -6,12 +6,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import ModelId, PageDep, path_id
 from app.domains.approvals import service
 from app.domains.approvals.schemas import ApprovalCreate, ApprovalList, ApprovalRead
 
-router = APIRouter(tags=["approvals"])
+router = APIRouter(tags=["approvals"], route_class=BodyRoute)
 
 ApprovalId = Annotated[int, path_id("Approval id.")]
 PolicyName = Annotated[str | None, Query(max_length=200, description="Only approvals by this policy name.")]

@@ -6,6 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep
 from app.api.params import ModelId
 from app.domains.analyses.service import Subjects
@@ -15,7 +16,7 @@ from app.domains.jobs.endpoints import JOB_ACCEPTED, run_as_job
 from app.domains.measurements.service import get_row as get_measurement_row
 from app.domains.models.service import get_row as get_model_row
 
-router = APIRouter(prefix="/models", tags=["diagnosis"])
+router = APIRouter(prefix="/models", tags=["diagnosis"], route_class=BodyRoute)
 
 
 @router.post("/{model_id}/diagnose", response_model=DiagnosisRead, responses=JOB_ACCEPTED)

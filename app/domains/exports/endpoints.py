@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Response
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep
 from app.api.params import ControllerId, MeasurementId, ModelId
 from app.domains.exports import service
@@ -16,7 +17,7 @@ from app.domains.exports.schemas import (
     ModelExportFormat,
 )
 
-router = APIRouter(tags=["exports"])
+router = APIRouter(tags=["exports"], route_class=BodyRoute)
 
 
 def _file(content: bytes, media: str, filename: str) -> Response:

@@ -6,6 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import MeasurementId
 from app.domains.analyses.service import Subjects
@@ -19,7 +20,7 @@ from app.domains.identification.schemas import (
 from app.domains.jobs.endpoints import JOB_ACCEPTED, run_as_job
 from app.domains.measurements.service import get_row as get_measurement_row
 
-router = APIRouter(prefix="/measurements", tags=["identification"])
+router = APIRouter(prefix="/measurements", tags=["identification"], route_class=BodyRoute)
 
 
 @router.post("/{measurement_id}/identify", status_code=status.HTTP_201_CREATED, response_model=IdentifyRead,

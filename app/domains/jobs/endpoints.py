@@ -10,6 +10,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, StreamingResponse
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import PageDep, path_id
 from app.db.tables import Job
@@ -17,7 +18,7 @@ from app.domains.analyses.service import Subjects
 from app.domains.jobs import service
 from app.domains.jobs.schemas import JobCreate, JobCreated, JobKind, JobList, JobRead, JobStatus
 
-router = APIRouter(prefix="/jobs", tags=["jobs"])
+router = APIRouter(prefix="/jobs", tags=["jobs"], route_class=BodyRoute)
 
 #: ``responses=`` of an endpoint that accepts ``"run_as_job": true``.
 JOB_ACCEPTED: dict[int | str, dict[str, Any]] = {

@@ -10,6 +10,7 @@ from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
+from app.api.body import BodyRoute, read_json
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import MeasurementId, PageDep, id_filter
 from app.domains.errors import (
@@ -25,7 +26,7 @@ from app.domains.measurements.schemas import (
     MeasurementSummary,
 )
 
-router = APIRouter(prefix="/measurements", tags=["measurements"])
+router = APIRouter(prefix="/measurements", tags=["measurements"], route_class=BodyRoute)
 
 _CSV_DOC = (
     "Long CSV, header `omega_rad_s,output,input,real,imag` (or `magnitude,phase_deg` instead of "
@@ -145,12 +146,10 @@ async def create(
             options=form["options"],
         )
     elif ctype == "application/json" or ctype.endswith("+json"):
-        raw = await request.body()
+        data = await read_json(request)  # a large body parses in a worker thread (app.api.body)
         try:
-            body = MeasurementCreate.model_validate_json(raw)
+            body = MeasurementCreate.model_validate(data)
         except ValidationError as exc:
-            if any(e.get("type") == "json_invalid" for e in exc.errors()):
-                raise RequestValidationFailed("the body is not valid JSON", field="body") from None
             raise _validation_error(exc) from None
         row = await run_in_threadpool(service.create_from_json, session, body, settings)
     else:

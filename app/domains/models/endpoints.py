@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import ModelId, PageDep, id_filter
 from app.domains.models import service
@@ -20,7 +21,7 @@ from app.domains.models.schemas import (
     ProvenanceRead,
 )
 
-router = APIRouter(prefix="/models", tags=["models"])
+router = APIRouter(prefix="/models", tags=["models"], route_class=BodyRoute)
 
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=ModelSummary)

@@ -8,6 +8,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.domains.responses import NamedModeRead, ResponseModel
+from app.domains.size_limits import check_state_dimensions
 from app.domains.validation import JSONObject, Name, Text
 
 Matrix = list[list[float]]
@@ -31,6 +32,13 @@ class ModelCreate(BaseModel):
     units: dict[str, str] | None = Field(default=None, description=UNITS_DOC)
     description: Text = Field(default="", max_length=20_000)
     meta: JSONObject = Field(default_factory=dict, description="Free JSON metadata.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _size_first(cls, data: Any) -> Any:
+        """413 on the decoded lengths (rows of A and B, columns of A and C) before any float is built."""
+        check_state_dimensions(data, rows=("A", "B"), columns=("A", "C"))
+        return data
 
     @model_validator(mode="after")
     def _strip_name(self) -> ModelCreate:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep
 from app.api.params import ModelId
 from app.domains.reduction import service
 from app.domains.reduction.schemas import ReduceRead, ReduceRequest
 
-router = APIRouter(prefix="/models", tags=["reduction"])
+router = APIRouter(prefix="/models", tags=["reduction"], route_class=BodyRoute)
 
 
 @router.post("/{model_id}/reduce", status_code=status.HTTP_201_CREATED, response_model=ReduceRead)

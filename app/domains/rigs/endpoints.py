@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import PageDep, RigId
 from app.domains.rigs import service
@@ -20,7 +21,7 @@ from app.domains.rigs.schemas import (
     RigRead,
 )
 
-router = APIRouter(tags=["rigs"])
+router = APIRouter(tags=["rigs"], route_class=BodyRoute)
 
 
 @router.post("/rigs", status_code=status.HTTP_201_CREATED, response_model=RigRead)

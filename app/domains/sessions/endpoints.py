@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Path, Query, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import PageDep, RigId, path_id
 from app.domains.sessions import design, service
@@ -25,7 +26,7 @@ from app.domains.sessions.schemas import (
     ShareRead,
 )
 
-router = APIRouter(tags=["sessions"])
+router = APIRouter(tags=["sessions"], route_class=BodyRoute)
 
 SessionId = Annotated[int, path_id("Session id.")]
 ShareId = Annotated[int, path_id("Share link id.")]

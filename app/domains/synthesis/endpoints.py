@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep, SettingsDep
 from app.api.params import ControllerId, ModelId
 from app.domains.synthesis import service
@@ -14,7 +15,7 @@ from app.domains.synthesis.schemas import (
     SynthesisRead,
 )
 
-router = APIRouter(tags=["synthesis"])
+router = APIRouter(tags=["synthesis"], route_class=BodyRoute)
 
 
 @router.post("/models/{model_id}/synthesize", status_code=status.HTTP_201_CREATED, response_model=SynthesisRead)

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.domains.responses import NamedModeRead, ResponseModel
+from app.domains.size_limits import check_state_dimensions
 
 Method = Literal["hinf", "h2", "lqr", "mixed", "bmax"]
 Solver = Literal["clarabel", "scs"]
@@ -47,6 +48,13 @@ class PlantSynthesizeRequest(SynthesizeOptions):
     plant: dict[str, Any] = Field(
         description='Generalised plant {"A", "B1", "B2", "C1", "C2", "D11", "D12", "D21", "D22"} (w, u inputs; z, y '
         'outputs); optional names "w", "u", "z", "y" and "cutting": {"w": i, "z": j} for bmax.')
+
+    @field_validator("plant", mode="before")
+    @classmethod
+    def _size_first(cls, value: Any) -> Any:
+        """413 on the decoded lengths (rows of A, B1, B2; columns of A, C1, C2) before any array is built."""
+        check_state_dimensions(value, rows=("A", "B1", "B2"), columns=("A", "C1", "C2"), prefix="plant.")
+        return value
 
 
 Matrix = list[list[float]]

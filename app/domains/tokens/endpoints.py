@@ -12,13 +12,14 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
+from app.api.body import BodyRoute
 from app.api.deps import SessionDep
 from app.api.params import PageDep, path_id
 from app.domains.tokens import service
 from app.domains.tokens.schemas import TokenCreate, TokenCreated, TokenList, TokenRead
 from app.domains.tokens.service import TokenInfo
 
-router = APIRouter(prefix="/tokens", tags=["tokens"])
+router = APIRouter(prefix="/tokens", tags=["tokens"], route_class=BodyRoute)
 
 TokenId = Annotated[int, path_id("Token id.")]
 
