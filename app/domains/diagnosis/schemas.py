@@ -205,6 +205,9 @@ class DiagnosisRead(ResponseModel):
     error_before: ErrorFigures
     effects: list[EffectRead] = Field(description="Accepted effects, in order; empty when the residual is noise.")
     rejected: list[RejectedEffect] = Field(description="Candidates not accepted, with score and reason.")
+    dropped: list[RejectedEffect] = Field(
+        default_factory=list, description="Accepted effects dropped by the re-test after a later joint refit "
+        "(no longer significant once the others were refitted); also listed in rejected.")
     error_after: ErrorFigures
     augmented_model_id: int | None = Field(description="The stored augmented model, or null when nothing was added.")
     impact: ImpactRead

@@ -186,10 +186,10 @@ def augment(
         raise InvalidParameterError("pade_order must lie in 1..10", field="pade_order")
     left_out = tuple(e.label for e in effects if e.kind not in REALISABLE)
     real = [e for e in effects if e.kind in REALISABLE]
-    base = model
-    for e in real:
-        if e.kind == "parameter_error":
-            base = e.data["rebuild"](float(e.theta[0]))
+    from app.engine.diagnose.physical import rebuilt_model
+
+    # every parameter error at once: the rig rebuilt with all of them (their changes do not add)
+    base = rebuilt_model(real) or model
     (A, B, C, D), states = _with_modes(base, real, sh)
     # input and output chains
     in_gain = {i: 1.0 for i in base.inputs}

@@ -73,6 +73,7 @@ class DiagnosisReport:
     augmented: AugmentedModel | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     units_check: dict[str, Any] = field(default_factory=dict)
+    dropped: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self, augmented_model_id: Any = None, inline_model: bool = False) -> dict[str, Any]:
         """The report; ``augmented_model_id`` from the service, or the model inline (CLI)."""
@@ -85,6 +86,7 @@ class DiagnosisReport:
             "error_before": self.error_before,
             "effects": self.effects,
             "rejected": self.rejected,
+            "dropped": self.dropped,
             "error_after": self.error_after,
             "augmented_model_id": augmented_model_id,
             "impact": self.impact,
@@ -239,10 +241,12 @@ def _diagnose(
             "units mismatch: no effect is searched for until the units agree")
         steps = []
         cov: dict[int, Any] = {}
+        dropped = []
     else:
         res = search(sh, allowed, n_max, md, physical, alpha)
         accepted, steps, rejected, stop, cov = res.accepted, res.steps, res.rejected, res.stop_reason, res.covariance
         result_effects = []
+        dropped = res.dropped
     scale = 1.0
     G_final = response_of(accepted, sh)
     test1 = residual_test(sh.Gm - G_final, sh, alpha)
@@ -275,6 +279,10 @@ def _diagnose(
     err1 = error_figures(sh, G_final)
     verdict = uc.message if not uc.consistent else _verdict(test0, test1, white0, bool(accepted), sh)
     notes = [str(sh.extra["parameter_error_note"])] if "parameter_error_note" in sh.extra else []
+    if physical is not None:
+        from app.engine.diagnose.physical import confounded_notes
+
+        notes += confounded_notes(accepted, sh)
     if rig is None and "parameter_error" in allowed and effects_requested_physical(allowed):
         notes.append("parameter_error needs the rig the model was built from; it was not tried")
     if any(e.kind == "nonlinearity" for e in accepted):
@@ -292,7 +300,7 @@ def _diagnose(
         residual_test=test0.to_dict(), residual_test_after=test1.to_dict(), error_before=err0,
         effects=result_effects, rejected=rejected, error_after=err1, impact=impact, verdict=verdict,
         stop_reason=stop, shared_channels=[{"output": o, "input": i} for o, i in sh.channels],
-        levels=list(sh.levels), notes=notes, augmented=aug, units_check=uc.to_dict(),
+        levels=list(sh.levels), notes=notes, augmented=aug, units_check=uc.to_dict(), dropped=dropped,
     )
 
 

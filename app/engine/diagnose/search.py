@@ -76,6 +76,8 @@ class SearchResult:
     rejected: list[dict[str, Any]]
     covariance: dict[int, np.ndarray | None]
     stop_reason: str
+    #: The accepted effects dropped by a re-test after a later joint refit (also in ``rejected``).
+    dropped: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _n_params(e: Effect) -> int:
@@ -145,6 +147,7 @@ def search(
     accepted: list[Effect] = []
     steps: list[Step] = []
     rejected: list[dict[str, Any]] = []
+    dropped: list[dict[str, Any]] = []
     cov: dict[int, np.ndarray | None] = {}
     penalty = float(np.log(2.0 * sh.n))
     chi_cur = chi_square(sh.Gm - sh.G0, sh.sigma)
@@ -192,17 +195,35 @@ def search(
                 why = "the mode moves with the excitation level (reported as a nonlinearity)"
             rejected.append(_rejected_row(r, rnd, M, why or (None if r["implausible"] else
                                                             f"smaller score than {best['effect'].label}")))
+        n_before = len(accepted)
         accepted, chi_new = _accept(best, accepted, refinable, sh, cov)
-        steps.append(Step(accepted[-1], chi_cur, chi_new, best["k"], best["p"], best["score"], equivalents))
+        steps += _new_steps(accepted, n_before, chi_cur, chi_new, best, equivalents, penalty, sh)
         chi_cur = chi_new
-        accepted, chi_cur = retest(accepted, steps, sh, chi_cur, penalty, cov, rejected, rnd)
+        accepted, chi_cur = retest(accepted, steps, sh, chi_cur, penalty, cov, rejected, rnd, dropped)
     else:
         test = residual_test(sh.Gm - response_of(accepted, sh), sh, alpha)
         stop = "the residual is noise" if test.explained else "max_effects reached"
     # the steps keep the effects as accepted; report the jointly refined values
     for j, st in enumerate(steps):
         st.effect = accepted[j]
-    return SearchResult(accepted, steps, rejected, cov, stop)
+    return SearchResult(accepted, steps, rejected, cov, stop, dropped)
+
+
+def _new_steps(accepted: list[Effect], n_before: int, chi_cur: float, chi_new: float, best: dict[str, Any],
+               equivalents: list[str], penalty: float, sh: Shared) -> list[Step]:
+    """The steps of the effects one acceptance added: one, or each member of a group of rig parameters
+    with its share of the improvement (the chi-square with the members up to it, in their order; the
+    shares add up to the group's)."""
+    new = accepted[n_before:]
+    if len(new) == 1:
+        return [Step(new[0], chi_cur, chi_new, best["k"], best["p"], best["score"], equivalents)]
+    chis = [chi_cur] + [chi_square(sh.Gm - response_of(accepted[: n_before + j + 1], sh), sh.sigma)
+                        for j in range(len(new) - 1)] + [chi_new]
+    out = []
+    for j, e in enumerate(new):
+        delta = chis[j] - chis[j + 1]
+        out.append(Step(e, chis[j], chis[j + 1], 1, float(stats.chi2.sf(max(delta, 0.0), 1)), delta - penalty))
+    return out
 
 
 def _fit_candidates(cands: Sequence[Effect], accepted: list[Effect], sh: Shared) -> list[tuple[Effect, Fit]]:
@@ -269,26 +290,35 @@ def _joint_fit(accepted: list[Effect], sh: Shared, max_nfev: int = 300,
     """All accepted effects refined together (physical parameters included); the refined effects in the
     accepted order, the fit (its chi-square exact at the refined values) and the positions of the moved ones.
 
-    A parameter error's response is a rebuild of the rig; inside the least squares it is linearised
-    about its current value (two rebuilds), and the linearisation is renewed at the new value until the
-    value settles (Gauss-Newton in that parameter, at most ``outer`` times), so a joint refit costs a few
-    rebuilds instead of one per function evaluation.
+    The parameter errors' responses are rebuilds of the rig; inside the least squares they are linearised
+    together about their current values (one rebuild per parameter:
+    :func:`app.engine.diagnose.physical.linearise_parameter_errors`), and the linearisation is renewed at
+    the new values until they settle (Gauss-Newton in those parameters, at most ``outer`` times), so a
+    joint refit costs a few rebuilds instead of one per function evaluation.
     """
+    from app.engine.diagnose.physical import (
+        linearise_parameter_errors,
+        mark_jointly_refined,
+        settle_parameter_errors,
+    )
+
     idx = [j for j, e in enumerate(accepted) if jointly_refinable(e)]
-    fixed = [e for j, e in enumerate(accepted) if j not in idx]
     phys = {j for j in idx if accepted[j].kind == "parameter_error"}
-    cur = list(accepted)
+    cur = settle_parameter_errors(accepted) if phys else list(accepted)
     jf = None
     for _ in range(max(1, outer) if phys else 1):
-        free = [_linearised(cur[j]) if j in phys else cur[j] for j in idx]
-        jf = fit_effects(free, fixed, sh, max_nfev=max_nfev)
+        lin = linearise_parameter_errors(cur) if phys else cur
+        fixed = [e for j, e in enumerate(lin) if j not in idx]
+        jf = fit_effects([lin[j] for j in idx], fixed, sh, max_nfev=max_nfev)
         moved = 0.0
         for j, e in zip(idx, jf.effects, strict=True):
             if j in phys:
                 moved = max(moved, abs(float(e.theta[0]) / float(cur[j].theta[0]) - 1.0))
-                cur[j] = _settle(cur[j].with_theta(e.theta))
+                cur[j] = mark_jointly_refined(cur[j].with_theta(e.theta))
             else:
                 cur[j] = e
+        if phys:
+            cur = settle_parameter_errors(cur)
         if moved < 1e-7:
             break
     assert jf is not None
@@ -296,25 +326,6 @@ def _joint_fit(accepted: list[Effect], sh: Shared, max_nfev: int = 300,
         chi = chi_square(sh.Gm - response_of(cur, sh), sh.sigma)
         jf = Fit(tuple(cur[j] for j in idx), chi, jf.covariance, jf.success, jf.message)
     return cur, jf, idx
-
-
-def _linearised(e: Effect) -> Effect:
-    """A parameter error whose response is linear in its value about the current one (two rebuilds)."""
-    add_at = e.data["add_at"]
-    v = float(e.theta[0])
-    h = 1e-4 * abs(v)
-    a0 = add_at(v)
-    slope = (add_at(v + h) - a0) / h
-    return Effect(e.kind, e.target, e.theta, {**e.data, "add": a0,
-                                              "add_at": lambda x: a0 + slope * (float(x) - v)})
-
-
-def _settle(e: Effect) -> Effect:
-    if e.kind == "parameter_error":
-        from app.engine.diagnose.physical import refit_parameter_error
-
-        return refit_parameter_error(e)
-    return e
 
 
 def _accept(best: dict[str, Any], accepted: list[Effect], refinable: list[Effect], sh: Shared,
@@ -325,7 +336,14 @@ def _accept(best: dict[str, Any], accepted: list[Effect], refinable: list[Effect
     if best["fit"].others:
         moved_to = {id(old): new for old, new in zip(refinable, best["fit"].others, strict=True)}
         accepted = [moved_to.get(id(e), e) for e in accepted]
-    accepted = [*accepted, best["effect"]]
+    members = best["effect"].data.get("members")
+    if members:
+        # a group of rig parameters fitted together: one parameter error per member, telescoped
+        from app.engine.diagnose.physical import settle_parameter_errors
+
+        accepted = settle_parameter_errors([*accepted, *members])
+    else:
+        accepted = [*accepted, best["effect"]]
     if [e.kind for e in accepted if jointly_refinable(e)] == ["parameter_error"] and len(accepted) == 1:
         # alone, the parameter error is already at its chi-square minimum (its own 1-D search)
         cov[0] = best["fit"].covariance
@@ -337,7 +355,8 @@ def _accept(best: dict[str, Any], accepted: list[Effect], refinable: list[Effect
             cov.pop(j, None)
         _store_cov(cov, idx, trial, jf)
         return trial, float(jf.chi_square)
-    cov[len(accepted) - 1] = best["fit"].covariance
+    if not members:
+        cov[len(accepted) - 1] = best["fit"].covariance
     return accepted, float(best["fit"].chi_square)
 
 
@@ -353,7 +372,8 @@ def _store_cov(cov: dict[int, np.ndarray | None], idx: list[int], accepted: list
 
 
 def retest(accepted: list[Effect], steps: list[Step], sh: Shared, chi_cur: float, penalty: float,
-           cov: dict[int, np.ndarray | None], rejected: list[dict[str, Any]], rnd: int) -> tuple[list[Effect], float]:
+           cov: dict[int, np.ndarray | None], rejected: list[dict[str, Any]], rnd: int,
+           dropped: list[dict[str, Any]] | None = None) -> tuple[list[Effect], float]:
     """Re-test every accepted effect after the joint refit: an effect whose removal (the others refitted
     without it) no longer costs a significant chi-square (likelihood ratio p >= ALPHA_LR, or a BIC
     score <= 0) is dropped, the least significant first, and the rest refitted (issue 13). A mode
@@ -395,12 +415,15 @@ def retest(accepted: list[Effect], steps: list[Step], sh: Shared, chi_cur: float
             break
         j, p, delta, k = worst
         e = accepted[j]
-        rejected.append({
+        row = {
             "kind": e.kind, "parameters": nullable_floats(_public(e)), "score": nullable(delta - k * penalty),
             "chi_square_improvement": nullable(delta), "n_params": k, "p_value": nullable(p), "round": rnd + 1,
             "reason": (f"dropped after the joint refit: the other effects explain the data without it "
                        f"(chi-square cost of removing it {delta:.4g} on {k} parameter(s), p = {p:.3g})"),
-        })
+        }
+        rejected.append(row)
+        if dropped is not None:
+            dropped.append(row)
         accepted = accepted[:j] + accepted[j + 1:]
         del steps[j]
         accepted, jf, idx = _joint_fit(accepted, sh)
