@@ -261,7 +261,10 @@ def boundary_at(speed_rpm: npt.ArrayLike, branches: list[_Branch], teeth: int) -
     frequencies meeting omega tau = 2 pi k + epsilon, tau = 60 / (N n).
 
     Crossings of (omega tau - epsilon) / 2 pi with integers are located between grid
-    points and the depth is interpolated linearly there.
+    points and the depth is interpolated linearly there. At low speeds one grid step can
+    cross several integers (several lobes); the depth is linear in the crossed integer
+    along the step, so the smallest of them is at the lowest or the highest one, and both
+    are taken.
     """
     n = np.atleast_1d(np.asarray(speed_rpm, dtype=np.float64))
     tau = 60.0 / (teeth * n)
@@ -275,12 +278,15 @@ def boundary_at(speed_rpm: npt.ArrayLike, branches: list[_Branch], teeth: int) -
             continue
         fi, si = np.nonzero(cross)
         h0, h1 = h[fi, si], h[fi + 1, si]
-        # the integer crossed (the larger floor). Every crossing is a valid lobe: omega tau
-        # > 0 > epsilon - 2 pi, so omega tau - epsilon in 2 pi Z means k >= 0.
-        target = np.maximum(fl[fi, si], fl[fi + 1, si])
-        t = np.clip((target - h0) / np.where(h1 != h0, h1 - h0, 1.0), 0.0, 1.0)
-        d = br.depth[fi] + t * (br.depth[fi + 1] - br.depth[fi])
-        np.minimum.at(out, si, d)
+        f0, f1 = fl[fi, si], fl[fi + 1, si]
+        # the integers crossed are min(f0, f1) + 1 ... max(f0, f1); the interpolated depth is
+        # linear in the integer, so its minimum over them is at one of the two ends. Every
+        # crossing is a valid lobe: omega tau > 0 > epsilon - 2 pi, so omega tau - epsilon
+        # in 2 pi Z means k >= 0.
+        for target in (np.maximum(f0, f1), np.minimum(f0, f1) + 1.0):
+            t = np.clip((target - h0) / np.where(h1 != h0, h1 - h0, 1.0), 0.0, 1.0)
+            d = br.depth[fi] + t * (br.depth[fi + 1] - br.depth[fi])
+            np.minimum.at(out, si, d)
     return out
 
 

@@ -90,3 +90,27 @@ def test_no_lobe_in_the_range_is_skipped() -> None:
             expected.append(k)
     assert [lobe.k for lobe in diagram.lobes] == expected
     assert len(expected) >= 3
+
+
+def test_low_speed_envelope_is_the_smallest_depth_over_all_lobes() -> None:
+    """At 1 to 12 rev/min hundreds of lobes cross (lobe k sits at n = 60 omega / (2 pi k +
+    epsilon)), several within one step of the chatter-frequency grid. Independent reference:
+    on a grid 100 times finer than the engine's, every crossing of omega tau - epsilon(omega)
+    with 2 pi k is located and the exact -1 / (2 Re G) taken there; the envelope is the
+    smallest of them."""
+    speeds = np.array([1.0, 3.3, 12.0])
+    diagram = turning_lobes(sys_mode(), spindle_speed_rpm=(1.0, 12.0), envelope_points=3)
+    np.testing.assert_allclose(diagram.envelope_speed_rpm, [1.0, np.sqrt(12.0), 12.0], rtol=1e-12)
+    speeds[1] = diagram.envelope_speed_rpm[1]
+    w = np.linspace(WN * 1.000001, WN * (1 + 8 * ZETA), 400_001)
+    g = g_mode(w)
+    eps = np.mod(3 * np.pi + 2 * np.arctan2(g.imag, g.real), 2 * np.pi)
+    for n, got in zip(speeds, diagram.envelope_b_lim, strict=True):
+        h = (w * 60.0 / n - eps) / (2 * np.pi)
+        i = np.flatnonzero(np.floor(h[1:]) != np.floor(h[:-1]))
+        assert i.size > 100  # hundreds of lobes
+        t = (np.floor(h[i + 1]) - h[i]) / (h[i + 1] - h[i])
+        wk = w[i] + t * (w[i + 1] - w[i])
+        best = float(np.min(-1.0 / (2.0 * g_mode(wk).real)))
+        assert got == pytest.approx(best, rel=2e-4)
+        assert best >= diagram.asymptote * (1 - 1e-9)

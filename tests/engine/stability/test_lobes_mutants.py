@@ -40,7 +40,7 @@ def synthetic_mu(w: np.ndarray) -> np.ndarray:
     return re * (1.0 + 1j * np.tan((eps_of(w) - np.pi) / 2.0))
 
 
-def exact_boundary(speed_rpm: np.ndarray, teeth: int) -> np.ndarray:
+def exact_boundary(speed_rpm: np.ndarray, teeth: int, depth=depth_of) -> np.ndarray:  # noqa: ANN001
     out = np.full(speed_rpm.size, np.inf)
     for i, n in enumerate(speed_rpm):
         tau = 60.0 / (teeth * n)
@@ -48,7 +48,7 @@ def exact_boundary(speed_rpm: np.ndarray, teeth: int) -> np.ndarray:
         ks = np.arange(np.floor(h.min()) + 1, np.floor(h.max()) + 1)
         if ks.size:
             wk = (2 * np.pi * ks + E0) / (tau - E1)
-            out[i] = depth_of(wk).min()
+            out[i] = depth(wk).min()
     return out
 
 
@@ -73,7 +73,7 @@ def test_synthetic_branch_phase_and_depth_are_what_the_code_reads() -> None:
 def test_envelope_is_the_exact_crossing_depth_on_a_linear_branch(teeth: int) -> None:
     # steps of 0.5 rad in epsilon: an unwrap with a wrong period would alter the phase. Above
     # 90 / N rev/min (omega tau - epsilon) / 2 pi advances by less than 1 per grid step, so
-    # each step holds at most one crossing (the code locates one per step)
+    # each step holds at most one crossing (below it: the next test)
     speeds = (100.0 / teeth, 1100.0 / teeth)
     d = lobes_from_mu(W, synthetic_mu(W), DEPTH_SCALE, teeth=teeth, spindle_speed_rpm=speeds,
                       envelope_points=300)
@@ -83,6 +83,29 @@ def test_envelope_is_the_exact_crossing_depth_on_a_linear_branch(teeth: int) -> 
     assert np.isfinite(expected).sum() > 150
     np.testing.assert_allclose(d.envelope_b_lim, expected, rtol=1e-9)
     assert d.asymptote == pytest.approx(1.0, rel=1e-12)
+
+
+def depth_falling(w: np.ndarray) -> np.ndarray:
+    """The synthetic depth mirrored along the branch: 3 at omega = 100 down to 1 at 200."""
+    return D0 + D1 * (300.0 - w)
+
+
+@pytest.mark.parametrize("teeth", [1, 3])
+@pytest.mark.parametrize("falling", [False, True])
+def test_envelope_takes_every_lobe_crossed_within_one_grid_step(teeth: int, falling: bool) -> None:
+    """Below 90 / N rev/min one grid step crosses several integers (up to 7 at 2 / N rev/min):
+    the boundary is the smallest depth among all of them, the lowest-k one when the depth rises
+    with omega, the highest-k one when it falls (one crossing per step read up to 20 % high)."""
+    depth = depth_falling if falling else depth_of
+    mu = DEPTH_SCALE / depth(W) * (1.0 + 1j * np.tan((eps_of(W) - np.pi) / 2.0))
+    speeds = (2.0 / teeth, 90.0 / teeth)
+    d = lobes_from_mu(W, mu, DEPTH_SCALE, teeth=teeth, spindle_speed_rpm=speeds, envelope_points=200)
+    sp = np.asarray(d.envelope_speed_rpm)
+    h = (W[:, None] * (60.0 / (teeth * sp))[None, :] - eps_of(W)[:, None]) / (2 * np.pi)
+    assert np.max(np.diff(np.floor(h), axis=0)) >= 5  # several lobes within one step
+    expected = exact_boundary(sp, teeth, depth)
+    assert np.all(np.isfinite(expected))
+    np.testing.assert_allclose(d.envelope_b_lim, expected, rtol=1e-9)
 
 
 def test_lobes_hold_every_grid_point_in_range_and_no_other() -> None:
