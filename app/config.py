@@ -9,6 +9,7 @@ Examples
 from __future__ import annotations
 
 import os
+import sys
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -80,6 +81,11 @@ class Settings(BaseSettings):
     MAX_HEAVY_REQUESTS: int = Field(
         default=2, ge=1, description="Heavy analyses computed at once; beyond it 503 with Retry-After (light "
         "requests are not counted and stay fast).",
+    )
+    ISOLATE: bool = Field(
+        default_factory=lambda: sys.platform.startswith("linux"), description="Run each heavy analysis in a "
+        "forked worker process (Linux): the time limit and a disconnect kill it, its memory is limited to "
+        "MAX_REQUEST_MEMORY_MB (+256 MB), and light requests stay fast; false computes in the server's threads.",
     )
     LOG_LEVEL: Literal["debug", "info", "warning", "error"] = "info"
     DASK_SCHEDULER: str = Field(

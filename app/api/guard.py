@@ -19,9 +19,13 @@ One pure-ASGI middleware, outermost, so that nothing here reads a body:
    ``HILSTAB_MAX_REQUEST_SECONDS`` is answered 503 with ``Retry-After``; a client that
    disconnects, or one answered 503, has its request *cancelled*: the request's
    transaction is rolled back instead of committed (:func:`app.api.deps.get_session`), so
-   nothing is stored for an answer nobody receives. The computation itself runs to its end
-   in its worker thread and keeps its slot until then (the slot count bounds the work in
-   flight).
+   nothing is stored for an answer nobody receives. The computation itself is *stopped*:
+   the request runs under :func:`app.domains.kit.isolate.request_limits` (its cancellation
+   event, deadline and memory budget), and each service computes through
+   :func:`app.domains.kit.isolate.run`, in a forked worker process that is SIGKILLed when the
+   event is set (and that is limited to the memory budget); the slot is free as soon as the
+   child is reaped. With ``HILSTAB_ISOLATE=false`` the computation runs in the route's
+   thread and, once cancelled, runs to its end there, keeping its slot until then.
 
 Every refusal has the one error shape ``{"error", "detail", "field"}``.
 """
@@ -39,6 +43,7 @@ from starlette.routing import Router
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.config import Settings
+from app.domains.kit.isolate import request_limits
 
 UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 
@@ -284,21 +289,24 @@ class GuardMiddleware:
                         cancel.set()
                     return
 
-        async with anyio.create_task_group() as tg:
-            tg.start_soon(run_app)
-            tg.start_soon(watch_disconnect)
-            with anyio.move_on_after(limit):
+        # the limits reach the route's thread (a context variable) and its isolate.run (a worker process)
+        with request_limits(cancel, limit, self.settings.MAX_REQUEST_MEMORY_MB, self.settings.ISOLATE,
+                            self.settings.BLAS_THREADS):
+            async with anyio.create_task_group() as tg:
+                tg.start_soon(run_app)
+                tg.start_soon(watch_disconnect)
+                with anyio.move_on_after(limit):
+                    await finished.wait()
+                if not finished.is_set() and not cancel.is_set():
+                    cancel.set()
+                    await send_error(
+                        send, 503, "RequestTimeout",
+                        f"the analysis ran past the limit of {limit:g} s (HILSTAB_MAX_REQUEST_SECONDS); nothing was "
+                        "stored; submit it as a job (POST /api/v1/jobs) or reduce its size", None,
+                        {"Retry-After": str(max(1, int(limit)))},
+                    )
                 await finished.wait()
-            if not finished.is_set() and not cancel.is_set():
-                cancel.set()
-                await send_error(
-                    send, 503, "RequestTimeout",
-                    f"the analysis ran past the limit of {limit:g} s (HILSTAB_MAX_REQUEST_SECONDS); nothing was "
-                    "stored; submit it as a job (POST /api/v1/jobs) or reduce its size", None,
-                    {"Retry-After": str(max(1, int(limit)))},
-                )
-            await finished.wait()
-            tg.cancel_scope.cancel()
+                tg.cancel_scope.cancel()
 
 
 def heavy_in_flight(app: Any) -> int:

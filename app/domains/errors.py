@@ -55,6 +55,24 @@ class RequestValidationFailed(InvalidRequestError):
     code = "ValidationError"
 
 
+class ServiceUnavailableError(ServiceError):
+    """503 with ``Retry-After``: a heavy analysis stopped at the time limit, cancelled, or whose worker died."""
+
+    status = 503
+    code = "ServiceUnavailable"
+
+    def __init__(self, detail: str, field: str | None = None, *, code: str | None = None,
+                 retry_after_s: int = 5) -> None:
+        super().__init__(detail, field)
+        if code is not None:
+            self.code = code
+        self.retry_after_s = retry_after_s
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"Retry-After": str(self.retry_after_s)}
+
+
 class UnsupportedMediaTypeError(ServiceError):
     status = 415
     code = "UnsupportedMediaType"

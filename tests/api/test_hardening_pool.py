@@ -4,7 +4,8 @@ Before: each request kept its connection through the numerics; twenty concurrent
 pd-optimum runs exhausted the pool (5 + 10) and plain reads answered 500/503. Now the
 inputs are loaded, the read transaction ends, the engine computes, and a short
 transaction stores the result. Each test records the pool's checked-out connections from
-inside the engine call.
+inside the engine call, computing in the request's thread (``ISOLATE=False``: a worker
+process would record in its own memory; it never uses the pool, see test_hardening_isolate).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def _recording(monkeypatch: pytest.MonkeyPatch, module: Any, name: str, engine: 
 
 
 def test_identify_computes_without_a_connection(make_client: ClientFactory, monkeypatch: pytest.MonkeyPatch) -> None:
-    client = make_client()
+    client = make_client(ISOLATE=False)
     mid = upload(client, points=120)
     engine = client.app.state.engine  # type: ignore[attr-defined]
     seen = _recording(monkeypatch, identification_service, "engine_identify", engine)
@@ -44,7 +45,7 @@ def test_identify_computes_without_a_connection(make_client: ClientFactory, monk
 
 def test_cached_analysis_computes_without_a_connection(make_client: ClientFactory,
                                                        monkeypatch: pytest.MonkeyPatch) -> None:
-    client = make_client()
+    client = make_client(ISOLATE=False)
     r = client.post("/api/v1/models", json={"name": "m", "A": [[0, 1], [-1e4, -2]], "B": [[0], [1]],
                                             "C": [[1, 0]], "D": [[0]], "inputs": ["w"], "outputs": ["y_t"]})
     assert r.status_code == 201, r.text

@@ -14,7 +14,10 @@ An identical request (same kind, same subject ids, same parameters, same engine 
 returns the stored result without computing; anything else computes, times and stores.
 Subjects are immutable once stored (models, measurements and controllers have no update;
 rigs are versioned), so a stored result cannot go stale; deleting a subject deletes its
-results. Engine errors raised by ``compute`` propagate (422) and nothing is stored; NaN or
+results. ``compute`` runs in a worker process during a heavy request (:mod:`app.domains.kit.isolate`:
+stopped on cancel or time-out, memory-limited), so it must not use the session: load what it
+needs (measurement sets, rig descriptions) before calling. Engine errors raised by
+``compute`` propagate (422, re-raised from the worker) and nothing is stored; NaN or
 infinity in the request or in the result is refused with a 422 ``NonFiniteValue`` (the
 request's naming the field path) before anything is stored: the one JSON policy of
 :mod:`app.engine.core.jsonable` (``plain``), which the CLI's ``--json`` follows too.
@@ -39,6 +42,7 @@ from app.db.tables import AnalysisResult
 from app.domains.analyses import repository as repo
 from app.domains.analyses.repository import ANALYSES
 from app.domains.analyses.schemas import AnalysisDetail, AnalysisList, AnalysisMeta, AnalysisSummary
+from app.domains.kit import isolate
 from app.domains.kit.pages import check_limit
 from app.engine import ENGINE_VERSION
 from app.engine.core.errors import NonFiniteError
@@ -97,6 +101,9 @@ def cached_analysis(
     subjects: Subjects,
     request: Mapping[str, Any],
     compute: Callable[[], Mapping[str, Any]],
+    *,
+    isolated: bool = True,
+    field: str | None = None,
 ) -> StoredAnalysis:
     """The stored result of an identical request, or compute, time and store it.
 
@@ -110,7 +117,14 @@ def cached_analysis(
         The parameters as plain JSON (``body.model_dump(mode="json")``), without the ids.
     compute
         Runs the engine and returns a JSON-ready dict (``result.to_dict()``); called only
-        on a cache miss.
+        on a cache miss, after the session's connection is released.
+    isolated
+        Run ``compute`` through :func:`app.domains.kit.isolate.run` (a worker process in a
+        heavy request: killed on cancel or time-out, memory-limited). ``compute`` must then
+        be pure numerics on inputs already loaded (no session use: load measurement sets and
+        rigs before). False for a ``compute`` that stores (it isolates its own engine call).
+    field
+        The request field that drives the memory (named by a 413 when the worker runs out).
     """
     request = plain(request)  # refuses non-finite request numbers (422 naming the field) first
     h = request_hash(kind, subjects, request)
@@ -119,7 +133,7 @@ def cached_analysis(
         return _stored(existing, cached=True)
     release_connection(session)  # the inputs are loaded: no pooled connection held while computing
     start = time.perf_counter()
-    raw = compute()
+    raw = isolate.run(compute, what=f"the {kind} analysis", field=field) if isolated else compute()
     duration_ms = (time.perf_counter() - start) * 1e3
     try:
         result = plain(raw)

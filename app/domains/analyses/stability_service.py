@@ -82,9 +82,10 @@ def stability(session: Session, model_id: int, body: StabilityRequest) -> dict[s
     row = get_model_row(session, model_id)
     meas_id = body.milling.measurement_id if body.milling is not None else None
     meas_row = None if meas_id is None else meas_service.get_row(session, meas_id, field="milling.measurement_id")
+    # the measured sets are loaded here (a lazy load): the computation runs without the session
+    measured = None if meas_row is None else meas_service.to_frequency_data(meas_row)[0]
 
     def compute() -> dict[str, Any]:
-        measured = None if meas_row is None else meas_service.to_frequency_data(meas_row)[0]
         return stability_result(to_state_space(row), body, measured)
 
     stored = cached_analysis(session, "stability", Subjects(model_id=row.id, measurement_id=meas_id),

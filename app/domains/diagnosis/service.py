@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session
 
 from app.domains.analyses.service import Subjects, cached_analysis
 from app.domains.diagnosis.schemas import DiagnoseRequest
+from app.domains.kit import isolate
 from app.domains.measurements import service as meas_service
 from app.domains.models.service import get_row, store_model, to_state_space
 from app.domains.rigs import service as rigs_service
@@ -30,16 +31,19 @@ def diagnose(session: Session, model_id: int, body: DiagnoseRequest) -> dict[str
     row = get_row(session, model_id)
     meas_row = meas_service.get_row(session, body.measurement_id, field="measurement_id")
     request = body.model_dump(mode="json", exclude={"measurement_id"})
+    # the inputs are loaded before the connection is released (cached_analysis) and the engine runs
+    sys_ = to_state_space(row)
+    fds = meas_service.to_frequency_data(meas_row)
+    # a model built from a stored rig can be explained physically (parameter_error);
+    # the engine checks that the model is that rig's build before moving parameters
+    rig = rigs_service.description_of(rigs_service.get_row(session, row.rig_id)) if row.rig_id else None
 
     def compute() -> dict[str, Any]:
-        sys_ = to_state_space(row)
-        fds = meas_service.to_frequency_data(meas_row)
-        # a model built from a stored rig can be explained physically (parameter_error);
-        # the engine checks that the model is that rig's build before moving parameters
-        rig = rigs_service.description_of(rigs_service.get_row(session, row.rig_id)) if row.rig_id else None
-        rep = engine_diagnose(sys_, fds, effects=body.effects, max_effects=body.max_effects,
-                              n_averages=body.n_averages, pade_order=body.pade_order, rig=rig,
-                              rig_parameters=body.rig_parameters)
+        # the engine in a worker process (stopped on cancel or time-out); storing stays here
+        rep = isolate.run(lambda: engine_diagnose(
+            sys_, fds, effects=body.effects, max_effects=body.max_effects, n_averages=body.n_averages,
+            pade_order=body.pade_order, rig=rig, rig_parameters=body.rig_parameters),
+            what="the diagnosis", field="measurement_id")
         aug_id = None
         if rep.augmented is not None:
             kinds = ", ".join(e["kind"] for e in rep.effects if e["realised"])
@@ -64,5 +68,6 @@ def diagnose(session: Session, model_id: int, body: DiagnoseRequest) -> dict[str
 
     stored_analysis = cached_analysis(
         session, "diagnosis", Subjects(model_id=row.id, measurement_id=meas_row.id), request, compute,
+        isolated=False,
     )
     return {**stored_analysis.result, "analysis": stored_analysis.meta()}

@@ -17,6 +17,7 @@ from app.domains.identification.schemas import (
     IdentifyRead,
     IdentifyRequest,
 )
+from app.domains.kit import isolate
 from app.domains.measurements.service import get_row as get_measurement_row
 from app.domains.measurements.service import to_frequency_data
 from app.domains.models.service import detail, get_row, store_model, to_state_space
@@ -46,12 +47,12 @@ def identify(session: Session, measurement_id: int, body: IdentifyRequest, setti
             raise InvalidRequestError("max_order applies only to order 'auto'", field="max_order")
         max_order = limit
     release_connection(session)  # the measurement is loaded: no pooled connection held while fitting
-    result = engine_identify(
+    result = isolate.run(lambda: engine_identify(
         fd, body.order, outputs=body.outputs, inputs=body.inputs, omega_min_rad_s=body.omega_min_rad_s,
         omega_max_rad_s=body.omega_max_rad_s, weighting=body.weighting, state_form=body.state_form,
         velocity_outputs=body.velocity_outputs, relative_degree=body.relative_degree, max_order=max_order,
         criterion=body.criterion, n_averages=body.n_averages,
-    )
+    ), what="the identification", field="order")  # a worker process: stopped on cancel, memory-limited
     fit = plain(result.fit_dict(), "fit")
     name = body.name or f"{row.name} identified order {result.order}"
     band = result.band_rad_s
@@ -81,10 +82,11 @@ def compare(session: Session, measurement_id: int, body: CompareRequest) -> Comp
         n = ident.get("fit", {}).get("n_params") if isinstance(ident, dict) else None
         counts.append(int(n) if isinstance(n, int) else None)
     names = [r.name for r in model_rows]
-    res = engine_compare(
+    release_connection(session)  # inputs loaded: no pooled connection held while comparing
+    res = isolate.run(lambda: engine_compare(
         fd, models, names=names, outputs=body.outputs, inputs=body.inputs, omega_min_rad_s=body.omega_min_rad_s,
         omega_max_rad_s=body.omega_max_rad_s, n_params=counts,
-    )
+    ), what="the comparison", field="model_ids")
     out = plain(res.to_dict())
     for entry, r in zip(out["models"], model_rows, strict=True):
         entry["model_id"] = r.id

@@ -16,9 +16,11 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db.arrays import pack, unpack
+from app.db.session import release_connection
 from app.db.tables import MODEL_SOURCES, Model
 from app.domains import provenance as links
 from app.domains.errors import InvalidRequestError, PayloadTooLargeError
+from app.domains.kit import isolate
 from app.domains.kit.pages import check_limit
 from app.domains.models import repository as repo
 from app.domains.models.repository import MODELS
@@ -216,8 +218,10 @@ def frequency_response(
 ) -> FrequencyResponseRead:
     sys = load_state_space(session, model_id)
     omega = resolve_grid(req, settings)
-    result = frequency.response(sys, omega, req.outputs, req.inputs)
-    return FrequencyResponseRead.model_validate({"model_id": model_id, **plain(result.to_dict())})
+    release_connection(session)  # the model is loaded; the response in a worker process (app.domains.kit.isolate)
+    out = isolate.run(lambda: plain(frequency.response(sys, omega, req.outputs, req.inputs).to_dict()),
+                      what="the frequency response", field="points")
+    return FrequencyResponseRead.model_validate({"model_id": model_id, **out})
 
 
 def provenance(session: Session, model_id: int) -> ProvenanceRead:

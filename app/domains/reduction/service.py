@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
+from app.db.session import release_connection
+from app.domains.kit import isolate
 from app.domains.models.service import detail, get_row, store_model, to_state_space
 from app.domains.reduction.schemas import ReduceRead, ReduceRequest
 from app.engine.core.jsonable import plain
@@ -14,7 +16,9 @@ def reduce(session: Session, model_id: int, body: ReduceRequest) -> ReduceRead:
     """Modal or balanced reduction of model ``model_id``; the result is stored (source ``reduced``)."""
     row = get_row(session, model_id)
     full = to_state_space(row)
-    res = engine_reduce(full, body.radius_rad_s, body.method, body.states_as_outputs, body.band_rad_s)
+    release_connection(session)  # the model is loaded: no pooled connection held while reducing
+    res = isolate.run(lambda: engine_reduce(full, body.radius_rad_s, body.method, body.states_as_outputs,
+                                            body.band_rad_s), what="the reduction", field="model_id")
     out = plain(res.to_dict())
     meta = {k: out[k] for k in ("method", "radius_rad_s", "full_n_states", "kept_eigenvalues",
                                 "modal_condition_number", "states_as_outputs")}

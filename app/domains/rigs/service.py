@@ -13,8 +13,10 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.db.session import release_connection
 from app.db.tables import Rig
 from app.domains.errors import InvalidRequestError, PayloadTooLargeError
+from app.domains.kit import isolate
 from app.domains.kit.pages import check_limit
 from app.domains.models.service import store_model
 from app.domains.provenance import add_link
@@ -101,7 +103,9 @@ def list_page(session: Session, settings: Settings, *, name: str | None, all_ver
 
 
 def _built(session: Session, rig_id: int, settings: Settings) -> tuple[Rig, RigModel]:
-    return get_row(session, rig_id), build_rig(checked_description(session, rig_id, settings))
+    row, desc = get_row(session, rig_id), checked_description(session, rig_id, settings)
+    # in a heavy request (build) a worker process: stopped on cancel or time-out, memory-limited
+    return row, isolate.run(lambda: build_rig(desc), what="the rig build", field="segments")
 
 
 def build(session: Session, rig_id: int, settings: Settings) -> BuildRead:
@@ -154,16 +158,20 @@ def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: S
 
         fds = meas_service.to_frequency_data(meas_service.get_row(session, body.measurement_id,
                                                                   field="measurement_id"))
-        result: Any = calibrate_frf(desc, fds, body.parameters, bounds=body.bounds,
-                                    max_evaluations=body.max_evaluations, n_averages=body.n_averages)
+        release_connection(session)  # inputs loaded: no pooled connection held while fitting
+        result: Any = isolate.run(lambda: calibrate_frf(
+            desc, fds, body.parameters, bounds=body.bounds, max_evaluations=body.max_evaluations,
+            n_averages=body.n_averages), what="the FRF calibration", field="max_evaluations")
     else:
         if body.targets is None:
             raise InvalidRequestError("give modal targets or a measurement_id", field="targets")
         if body.bounds is not None or any(isinstance(p, str) for p in body.parameters):
             raise InvalidRequestError("modal targets take parameters as {path, lower, upper} objects (bounds and "
                                       "plain paths go with measurement_id)", field="parameters")
-        result = engine_calibrate(desc, body.targets, body.parameters, regularisation=body.regularisation,
-                                  max_evaluations=body.max_evaluations)
+        release_connection(session)
+        result = isolate.run(lambda: engine_calibrate(
+            desc, body.targets, body.parameters, regularisation=body.regularisation, max_evaluations=body.max_evaluations),
+            what="the modal calibration", field="max_evaluations")
     out = plain(result.to_dict())
     new = Rig(lineage=row.lineage, version=repo.next_version(session, row.lineage), name=row.name,
               document=result.rig.to_dict(), description=row.description,

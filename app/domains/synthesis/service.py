@@ -13,6 +13,7 @@ from app.db.session import release_connection
 from app.db.tables import Controller
 from app.domains import budget
 from app.domains.errors import PayloadTooLargeError
+from app.domains.kit import isolate
 from app.domains.models.service import get_row, to_state_space
 from app.domains.synthesis.repository import CONTROLLERS
 from app.domains.synthesis.schemas import (
@@ -86,7 +87,7 @@ def synthesize_for_model(session: Session, model_id: int, body: ModelSynthesizeR
     plant = from_model(sys, body.roles, body.weights)
     check_budget(settings, plant, body.method, "model_id")
     release_connection(session)  # the model is loaded: no pooled connection held during the LMIs
-    out, res = _design(plant, body)
+    out, res = isolate.run(lambda: _design(plant, body), what=f"the {body.method} synthesis", field="model_id")
     row = _store(session, out, res, model_id, body, f"for model {model_id}")
     return SynthesisRead.model_validate({"controller_id": row.id, "model_id": model_id, **out})
 
@@ -100,7 +101,8 @@ def synthesize_for_plant(session: Session, body: PlantSynthesizeRequest, setting
         )
     plant = plant_from_dict(body.plant)
     check_budget(settings, plant, body.method, "plant.A")
-    out, res = _design(plant, body)
+    release_connection(session)
+    out, res = isolate.run(lambda: _design(plant, body), what=f"the {body.method} synthesis", field="plant.A")
     row = _store(session, out, res, None, body, "for a generalised plant")
     return SynthesisRead.model_validate({"controller_id": row.id, "model_id": None, **out})
 
