@@ -95,6 +95,30 @@ def field_path(loc: Sequence[Any]) -> str | None:
     return out or None
 
 
+_SQLITE_UNIQUE = re.compile(r"UNIQUE constraint failed: (\w+)\.(\w+)$")
+
+
+def unique_column(exc: IntegrityError) -> str | None:
+    """The one column whose unique constraint ``exc`` broke (``"name"``), or None.
+
+    A client-chosen name taken by a concurrent request between the service's check and its
+    insert reaches here as the constraint's error: the 409 then names the field, as the
+    service's own check does. PostgreSQL gives the constraint (``uq_models_name``, by the
+    naming convention), SQLite the ``table.column``.
+    """
+    from app.db.base import Base
+
+    diag = getattr(exc.orig, "diag", None)
+    table, constraint = getattr(diag, "table_name", None), getattr(diag, "constraint_name", None)
+    column = None
+    if table and constraint and constraint.startswith(f"uq_{table}_"):
+        column = constraint[len(f"uq_{table}_"):]
+    elif (m := _SQLITE_UNIQUE.search(str(exc.orig).strip())) is not None:
+        table, column = m.groups()
+    known = Base.metadata.tables.get(table or "")
+    return column if known is not None and column in known.c else None
+
+
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(EngineError)
     async def _engine(_: Request, exc: EngineError) -> JSONResponse:
@@ -123,6 +147,10 @@ def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(IntegrityError)
     async def _integrity(_: Request, exc: IntegrityError) -> JSONResponse:
         log.info("integrity error mapped to 409: %s", exc.orig)
+        column = unique_column(exc)
+        if column is not None:
+            return error_response(409, "Conflict", f"{column}: the value is taken (a concurrent request stored it "
+                                  "first)", column)
         return error_response(409, "Conflict", "the request conflicts with stored data (a name or link already taken)")
 
     @app.exception_handler(DataError)
