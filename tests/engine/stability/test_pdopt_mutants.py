@@ -338,3 +338,94 @@ def test_single_pole_converges_to_the_eigenvalue(rig: Any) -> None:
     p0 = tool_pole(A0 + 100.0 * A1)
     p = pdm._single_pole(loop, p0, 120.0)
     np.testing.assert_allclose(p, tool_pole(A0 + 120.0 * A1), rtol=1e-12)
+
+
+def test_an_unknown_unit_gives_no_published_comparison(opt: Any) -> None:
+    from dataclasses import replace
+
+    pub = replace(opt, b_max_unit="lb/furlong").to_dict()["published"]
+    assert pub["b_max_base_here_N_per_mm"] is None and pub["b_max_opt_here_N_per_mm"] is None
+
+
+def test_default_curve_has_41_points(rig: Any) -> None:
+    assert pd_optimum(rig).curve_kd.size == 41
+
+
+def test_an_unstable_upper_end_is_named() -> None:
+    # K_D feeding velocity back with the wrong sign: unstable above about 2.1 N s/m, so only
+    # the last gain of the grid (2.5) is unstable
+    rig = two_mass(kd_base=0.5, a1_sign=1.0)
+    A0, A1 = rig.kd_affine()
+    assert np.linalg.eigvals(A0 + 1.9 * A1).real.max() < 0 < np.linalg.eigvals(A0 + 2.5 * A1).real.max()
+    with pytest.raises(UnstableModelError) as err:
+        pd_optimum(rig, kd_min=0.1, kd_max=2.5, points=5)
+    assert err.value.field == "kd_max"
+
+
+def test_maximum_at_the_second_gain_is_interior() -> None:
+    # gains 20 (the base), 270, 435, 600: the damping peaks at 270 of them
+    rig = two_mass()
+    opt = pd_optimum(rig, kd_min=270.0, kd_max=600.0, points=3)
+    assert opt.interior_damping_maximum
+    res = scipy.optimize.minimize_scalar(lambda k: -zeta_direct(rig, k), bounds=(200.0, 300.0), method="bounded",
+                                         options={"xatol": 1e-10})
+    np.testing.assert_allclose(opt.kd_opt, res.x, rtol=1e-5)
+
+
+def test_maximum_at_the_first_gain_is_that_gain() -> None:
+    # the base K_D 300 is above the optimum (about 280): the damping falls over 300..900 and
+    # the optimum is the lower end itself (bounded Brent never evaluates it)
+    rig = two_mass(kd_base=300.0)
+    opt = pd_optimum(rig, kd_min=300.0, kd_max=900.0, points=3)
+    assert not opt.interior_damping_maximum
+    assert opt.kd_opt == 300.0
+    np.testing.assert_allclose(opt.zeta_opt, zeta_direct(rig, 300.0), rtol=1e-10)
+
+
+def test_results_do_not_depend_on_the_state_scaling(opt: Any) -> None:
+    # the same chain with its states in other units (x1 in mm, v1 in hm/s): the balancing
+    # inside the fast channel must undo it exactly
+    base = two_mass()
+    A0, A1 = base.kd_affine()
+    T = np.diag([1e3, 1.0, 1e-2, 1.0])
+    Ti = np.linalg.inv(T)
+    m = base.model
+    model = type(m).from_arrays(T @ m.A @ Ti, T @ m.B, m.C @ Ti, m.D, inputs=m.inputs, outputs=m.outputs)
+    scaled = SimpleNamespace(kd_affine=lambda: (T @ A0 @ Ti, T @ A1 @ Ti), tool_mode_index=1, kd_base_Ns_per_m=20.0,
+                             model=model, tool_mode=base.tool_mode)
+    s = pd_optimum(scaled, points=11)
+    np.testing.assert_allclose(s.kd_opt, opt.kd_opt, rtol=1e-7)
+    np.testing.assert_allclose([s.b_max_at_opt, s.b_max_base, s.b_max_max], [opt.b_max_at_opt, opt.b_max_base,
+                                                                              opt.b_max_max], rtol=1e-9)
+    np.testing.assert_allclose(s.curve_b_max, opt.curve_b_max, rtol=1e-9)
+    assert s.pinning_zero == pytest.approx(opt.pinning_zero, rel=1e-9)
+
+
+@pytest.mark.parametrize("which", ["base", "curve", "opt", "best"])
+def test_every_reported_b_max_is_checked_by_a_direct_solve(monkeypatch: pytest.MonkeyPatch, rig: Any, opt: Any,
+                                                           which: str) -> None:
+    # a direct solve that disagrees (by 1e-6) at one of the reported gains must be noticed
+    target = {"base": 20.0, "curve": float(opt.curve_kd[3]), "opt": opt.kd_opt, "best": opt.kd_for_max_b_max}[which]
+    real = _KdChannel.direct
+
+    def direct(self: Any, K: float, omega: float) -> complex:
+        ref = real(self, K, omega)
+        return ref + 1e-6 * abs(ref) if abs(K - target) <= 1e-12 * target else ref
+
+    monkeypatch.setattr(_KdChannel, "direct", direct)
+    with pytest.raises(NotConvergedError) as err:
+        pd_optimum(rig, points=11)
+    assert err.value.field == "model"
+
+
+@pytest.mark.parametrize("error, refused", [(2e-9, True), (1e-10, False)])
+def test_the_optimal_pole_is_checked_by_a_direct_eig(monkeypatch: pytest.MonkeyPatch, rig: Any, error: float,
+                                                    refused: bool) -> None:
+    real = pdm._single_pole
+    monkeypatch.setattr(pdm, "_single_pole", lambda loop, s0, k: real(loop, s0, k) * (1 + error))
+    if refused:
+        with pytest.raises(NotConvergedError) as err:
+            pd_optimum(rig, points=11)
+        assert err.value.field == "model"
+    else:
+        pd_optimum(rig, points=11)
