@@ -27,6 +27,7 @@ from app.cli.common import (
     load_model_file,
     table,
 )
+from app.cli.identification import units_option
 from app.engine.core import frequency
 from app.engine.core.statespace import pole_report
 
@@ -57,7 +58,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     f.add_argument("--omega", type=float, nargs="+", metavar="W", help="explicit frequencies, rad/s")
     f.add_argument("--outputs", nargs="+", metavar="NAME", help="outputs to keep (all by default)")
     f.add_argument("--inputs", nargs="+", metavar="NAME", help="inputs to keep (all by default)")
-    f.add_argument("--overlay", metavar="MEAS", help="with --plot: a measurement file drawn over the model")
+    f.add_argument("--overlay", metavar="MEAS", help="with --plot: a measurement file drawn over the model (its "
+                   "units checked against the model's first: the answer's units_check, the message on stderr)")
+    f.add_argument("--units", type=units_option, help="with --overlay: units of the measurement file's numbers, JSON, "
+                   'e.g. {"length": "mm"} (default: the units in a JSON file, else m and N)')
     add_measurement_options(f)
     add_json_flag(f)
     figures.add_plot_flag(f)
@@ -95,10 +99,36 @@ def grid_from_args(args: argparse.Namespace) -> np.ndarray:
     return frequency.frequency_grid(args.omega_min, args.omega_max, args.points, args.spacing)
 
 
+def overlay_in_model_units(sys_: Any, args: argparse.Namespace) -> tuple[list[Any], dict[str, Any]]:
+    """The ``--overlay`` measurement (read in ``--units``, as diagnose, compare and identify read theirs)
+    converted to the model's units for the plot, and the units check of the model against it."""
+    from dataclasses import replace
+
+    from app.engine.core.statespace import response_unit_factor
+    from app.engine.identification.units_check import units_check
+
+    fds = load_measurement_file(args.overlay, args.units, args)
+    uc = units_check(sys_, fds).to_dict()
+    out = []
+    for fd in fds:
+        k = response_unit_factor(sys_.units, fd.units)  # model units -> the measurement's
+        out.append(replace(fd, response=fd.response / k, std=None if fd.std is None else fd.std / k,
+                           units=dict(sys_.units)))
+    return out, uc
+
+
 def cmd_frf(args: argparse.Namespace) -> int:
     sys_ = load_model_file(args.model)
     omega = grid_from_args(args)
+    if args.units is not None and not args.overlay:
+        raise CliError("--units gives the units of the --overlay measurement; it needs --overlay MEAS")
     result = frequency.response(sys_, omega, args.outputs, args.inputs).to_dict()
+    overlay: list[Any] = []
+    if args.overlay:
+        overlay, uc = overlay_in_model_units(sys_, args)
+        result["units_check"] = uc
+        if not uc["consistent"]:
+            print(f"hilstab frf: {uc['message']}" + (f"\nfix: {uc['fix']}" if uc.get("fix") else ""), file=sys.stderr)
 
     def human(r: Mapping[str, Any]) -> str:
         out = io.StringIO()
@@ -112,6 +142,5 @@ def cmd_frf(args: argparse.Namespace) -> int:
 
     emit(result, args.json, human)
     if args.plot:
-        overlay = load_measurement_file(args.overlay, sys_.units, args) if args.overlay else []
         figures.save(figures.bode(result, sys_.units, overlay), args.plot)
     return EXIT_OK
