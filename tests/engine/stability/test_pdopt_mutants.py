@@ -429,3 +429,39 @@ def test_the_optimal_pole_is_checked_by_a_direct_eig(monkeypatch: pytest.MonkeyP
         assert err.value.field == "model"
     else:
         pd_optimum(rig, points=11)
+
+
+def test_fast_minimum_of_a_monotone_channel_is_the_first_grid_point() -> None:
+    # G = -1 / (s + 1): Re G = -1 / (1 + omega^2) rises monotonically, so no bracket exists and
+    # the minimum is the grid's first point
+    from app.engine.stability.pdopt import _b_max_fast
+
+    ch = _KdChannel(np.array([[-1.0]]), np.zeros(1), np.zeros(1), np.ones(1), -np.ones(1), 0.0)
+    w = np.geomspace(0.01, 100.0, 200)
+    g, dg = ch.sums(w)
+    m, wc = _b_max_fast(ch, 0.0, w, g, dg)
+    assert wc == 0.01 and m == pytest.approx(-1.0 / (1.0 + 1e-4), rel=1e-14)
+
+
+def test_fast_minimum_of_a_single_mode_against_the_closed_form() -> None:
+    # Re of 1 / (k - m w^2 + j c w) is least above the resonance; its minimum from the formula
+    from app.engine.stability.pdopt import _b_max_fast
+
+    m_, c_, k_ = 0.5, 2.0, 2e4
+    A0 = np.array([[0.0, 1.0], [-k_ / m_, -c_ / m_]])
+    ch = _KdChannel(A0, np.zeros(2), np.zeros(2), np.array([0.0, 1 / m_]), np.array([1.0, 0.0]), 0.0)
+    w = np.geomspace(10.0, 2000.0, 400)
+    g, dg = ch.sums(w)
+    got, wc = _b_max_fast(ch, 0.0, w, g, dg)
+
+    def re(x: float) -> float:
+        return (k_ - m_ * x * x) / ((k_ - m_ * x * x) ** 2 + (c_ * x) ** 2)
+
+    res = scipy.optimize.minimize_scalar(re, bounds=(200.0, 210.0), method="bounded", options={"xatol": 1e-12})
+    np.testing.assert_allclose(got, res.fun, rtol=1e-12)
+    np.testing.assert_allclose(wc, res.x, rtol=1e-8)
+    with pytest.raises(InvalidParameterError) as err:
+        pos = _KdChannel(A0, np.zeros(2), np.zeros(2), np.array([0.0, 1 / m_]), np.array([0.0, 1.0]), 0.0)
+        gp, dgp = pos.sums(w)
+        _b_max_fast(pos, 0.0, w, gp, dgp)  # a velocity per force: Re >= 0
+    assert err.value.field == "output"
