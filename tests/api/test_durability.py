@@ -24,7 +24,8 @@ every stored object is read back through the API and compared with what was sent
 blobs and compared point by point. Every acknowledged write survived, nothing is
 duplicated, no row is partial, and the restarted server reads and writes.
 
-Bounded: about 40 s per backend on a quiet 2-core machine (three server starts each).
+Bounded: 35-55 s per backend on the shared 2-core machine (three server starts of about 6 s
+each, the rest the writes, uploads and read-backs).
 """
 
 from __future__ import annotations
