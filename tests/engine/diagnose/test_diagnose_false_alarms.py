@@ -46,3 +46,22 @@ def test_noise_only_p_values_are_uniform(model):
     G = channel_matrix(model, w)
     p = [diagnose(model, [measurement(G, s, omega=w)]).residual_test["p_value"] for s in range(40)]
     assert 0.35 < float(np.mean(p)) < 0.65
+
+
+def test_noise_only_on_a_rig_gives_no_parameter_error():
+    """parameter_error (with the rig, every default parameter tried) keeps the false-alarm rate: the
+    small rig's own response plus noise."""
+    from app.engine.structure.rig import RigDescription, build_rig
+    from tests.helpers import small_rig_doc
+
+    desc = RigDescription.from_dict(small_rig_doc())
+    rig_model = build_rig(desc).model
+    w = np.geomspace(40.0, 4000.0, 200)
+    G = channel_matrix(rig_model, w, channels=[(o, i) for o in rig_model.outputs[:2] for i in rig_model.inputs])
+    found = []
+    for seed in SEEDS:
+        fd = measurement(G, seed, omega=w, channels=[(o, i) for o in rig_model.outputs[:2] for i in rig_model.inputs])
+        d = diagnose(rig_model, [fd], rig=desc).to_dict()
+        if d["effects"]:
+            found.append((seed, [e["kind"] for e in d["effects"]]))
+    assert len(found) <= 0.05 * len(SEEDS), found
