@@ -221,3 +221,21 @@ def test_migration_moves_plain_share_tokens_to_hashes(tmp_path: Path) -> None:
     migrate.upgrade(engine)
     assert migrate.current_revision(engine) == migrate.head_revision()
     engine.dispose()
+
+
+def test_hilstab_token_lists_and_revokes_share_links(make_client: ClientFactory, database_url: str,
+                                                      monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    from app.cli.main import main
+
+    client = make_client()
+    sid = client.post("/api/v1/sessions", json={"name": "cli", "state": STATE}).json()["id"]
+    link = _share(client, sid, {})
+    monkeypatch.setenv("HILSTAB_DATABASE_URL", database_url)
+    assert main(["token", "list"]) == 0
+    out = capsys.readouterr().out
+    assert link["name"] in out and f"read (session {sid})" in out and link["token"] not in out
+    assert main(["token", "revoke", link["name"]]) == 0
+    capsys.readouterr()
+    assert client.get(f"/api/v1/shared-sessions/{link['token']}").status_code == 404
+    assert client.get(f"/api/v1/sessions/{sid}/shares").json()["items"][0]["revoked_at"] is not None
