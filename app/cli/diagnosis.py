@@ -118,6 +118,10 @@ def _human(r: Mapping[str, Any]) -> str:
         lines.append(table(["", "b_max"], [["before", imp["b_max_before"]], ["after", imp["b_max_after"]]]))
     if imp.get("b_max_note"):
         lines.append(f"b_max: {imp['b_max_note']}")
+    for d in r.get("dropped") or []:
+        name = d["parameters"].get("parameter") if d["kind"] == "parameter_error" else None
+        lines.append(f"dropped: {d['kind']}{f' ({name})' if name else ''}: {d['reason']}")
+    lines += [f"note: {n}" for n in r.get("notes") or []]
     if r["rejected"]:
         lines.append(f"{len(r['rejected'])} candidate(s) rejected (see --json for scores and reasons)")
     return "\n".join(lines)

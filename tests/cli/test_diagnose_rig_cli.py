@@ -105,3 +105,20 @@ def test_rig_level_diagnosis_names_the_parameter(tmp_path: Path, capsys: pytest.
         assert p["parameter"] == path
         np.testing.assert_allclose(p["relative_change"], 0.05, atol=0.002)
         assert out["augmented_model"] is not None
+
+
+def test_rig_level_diagnosis_names_a_confounded_pair(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """k_s 5 % stiffer (hidden) with K_P and k_s both offered: the answer moves one, names the other as
+    confounded with it and gives the combination the data determine (K_P - k_s), in the human output too."""
+    desc = load_preset("seed-rig")
+    ks, kp = "actuators[0].ks_N_per_m", "actuators[0].kp_N_per_m"
+    truth = build_rig(with_parameters(desc, {ks: 1.05 * desc.to_dict()["actuators"][0]["ks_N_per_m"]})).model
+    meas = tmp_path / "rig.json"
+    meas.write_text(json.dumps(measurement(channel_matrix(truth, OMEGA), 22).to_dict()))
+    assert main(["diagnose", str(meas), "--preset", "seed-rig", "--rig-parameters", ks, kp,
+                 "--effects", "parameter_error"]) == 0
+    text = capsys.readouterr().out
+    assert "unique=False" in text and "confounded with" in text
+    note = next(line for line in text.splitlines() if line.startswith("note: ") and "confounded" in line)
+    assert ks in note and kp in note and "only " in note
+    assert "verdict: explained" in text
