@@ -119,6 +119,9 @@ class ParameterError(Kind):
         out = {"value": {"std": float(sd), "ci95_low": v - 1.96 * sd, "ci95_high": v + 1.96 * sd},
                "relative_change": {"std": float(sd) / v0, "ci95_low": (v - 1.96 * sd) / v0 - 1.0,
                                    "ci95_high": (v + 1.96 * sd) / v0 - 1.0}}
+        if eff.data.get("confounded"):
+            c = self.parameters(eff, np.asarray(eff.theta))["combination_value"]  # d combination / d value = 1
+            out["combination_value"] = {"std": float(sd), "ci95_low": c - 1.96 * sd, "ci95_high": c + 1.96 * sd}
         return out
 
     def plausibility(self, eff: Effect, sh: Shared) -> str | None:
