@@ -465,3 +465,9 @@ def test_fast_minimum_of_a_single_mode_against_the_closed_form() -> None:
         gp, dgp = pos.sums(w)
         _b_max_fast(pos, 0.0, w, gp, dgp)  # a velocity per force: Re >= 0
     assert err.value.field == "output"
+
+
+def test_pinning_follows_the_branch_to_1000_times_a_small_last_gain() -> None:
+    opt = pd_optimum(two_mass(kd_base=1e-4), points=5)
+    assert opt.kd_range[1] < 1.0
+    assert opt.pinning_kd == pytest.approx(1000.0 * opt.kd_range[1], rel=1e-14)
