@@ -366,3 +366,141 @@ def test_reduction_result_to_dict() -> None:
     assert d["modal_condition_number"] == res.modal_condition_number
     assert d["states_as_outputs"] == ["y_a", "y_t", "dy_a", "dy_t"]
     assert reduce(phys, radius_rad_s=1e4).to_dict()["states_as_outputs"] is None
+
+
+def test_blocks_are_ordered_by_modulus_not_by_frequency() -> None:
+    # heavily damped fast modes (small imaginary part, or sigma = omega) among lightly damped
+    # slow ones: the order is by |lambda|
+    poles = [(-90.0, 10.0), (-1.0, 50.0), (-50.0, 50.0), (-1.0, 30.0), (-0.5, 120.0)]
+    n = 2 * len(poles)
+    Am = np.zeros((n, n))
+    for k, (s, w) in enumerate(poles):
+        Am[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[s, w], [-w, s]]
+    rng = np.random.default_rng(8)
+    P = rng.standard_normal((n, n)) + 4 * np.eye(n)
+    sys = StateSpace.from_arrays(P @ Am @ np.linalg.inv(P), rng.standard_normal((n, 1)),
+                                 rng.standard_normal((1, n)))
+    mf = modal_form(sys)
+    mags = [float(np.abs(ev).min()) for ev in mf.block_eigenvalues]
+    np.testing.assert_allclose(mags, sorted(abs(complex(s, w)) for s, w in poles), rtol=1e-10)
+    for w in (1.0, 40.0, 100.0):
+        np.testing.assert_allclose(G(mf.model, w), G(sys, w), rtol=1e-8)
+
+
+def test_a_model_the_balancing_would_permute() -> None:
+    # a zero pattern LAPACK's gebal would permute (the modal form balances by scaling only)
+    A = np.array([[-1.0, 2.0, 3.0], [0.0, -5.0, 0.0], [0.0, 4.0, -7.0]])
+    sys = StateSpace.from_arrays(A, [[1.0], [2.0], [3.0]], [[1.0, -1.0, 0.5]])
+    mf = modal_form(sys)
+    np.testing.assert_allclose(mf.T @ A @ mf.T_inv, mf.model.A, atol=1e-12)
+    for w in (0.0, 1.0, 6.0, 50.0):
+        np.testing.assert_allclose(G(mf.model, w), G(sys, w), rtol=1e-12)
+
+
+@pytest.mark.parametrize("coupling, delta, merged", [
+    (1e3, 1e-5, False),  # X = 1e8, below 1e7 x |T12| = 1e10
+    (1.0, 1 / 1.5e7, True),  # X = 1.5e7, above 1e7 x max(1, |T12|)
+    (1.0, 1 / 0.5e7, False),  # X = 5e6
+])
+def test_the_coupling_bound_is_relative_to_the_coupling(coupling: float, delta: float, merged: bool) -> None:
+    # upper triangular with a zero first column: no balancing, Schur form = A, X = -T12 / delta
+    A = np.array([[-3.0, coupling], [0.0, -3.0 - delta]])
+    mf = modal_form(StateSpace.from_arrays(A, [[1.0], [1.0]], [[1.0, 1.0]]))
+    assert mf.blocks == (((0, 2),) if merged else ((0, 1), (1, 1)))
+
+
+def test_a_cluster_merged_after_a_first_block() -> None:
+    # a distinct slow pole, then a near-defective pair: the merge starts at the second block
+    A = np.array([[-0.5, 0.3, 0.2], [0.0, -3.0, 1.0], [0.0, 0.0, -3.0 - 1e-11]])
+    sys = StateSpace.from_arrays(A, [[1.0], [1.0], [1.0]], [[1.0, 2.0, 3.0]])
+    mf = modal_form(sys)
+    assert mf.blocks == ((0, 1), (1, 2))
+    for w in (0.0, 3.0, 40.0):
+        np.testing.assert_allclose(G(mf.model, w), G(sys, w), rtol=1e-6)
+
+
+@pytest.mark.parametrize("s, w", [(-0.01, 0.3), (-0.01, -0.3), (-2.0, 0.9)])
+def test_slow_oscillators_are_standardised_with_a_positive_omega(s: float, w: float) -> None:
+    A = np.array([[s, w], [-w, s]]) * np.array([[1.0, 0.5], [2.0, 1.0]])
+    sys = StateSpace.from_arrays(A, [[1.0], [0.0]], [[0.0, 1.0]])
+    blk = modal_form(sys).model.A
+    om = abs(np.linalg.eigvals(A)[0].imag)
+    np.testing.assert_allclose(blk, [[s, om], [-om, s]], rtol=1e-12)
+
+
+def test_names_and_units_survive_every_path() -> None:
+    Am, Bm, Cm, D = hand_modal()
+    sys = StateSpace.from_arrays(Am, Bm, Cm, D, inputs=["force", "cut"], outputs=["tip", "base"],
+                                 units={"length": "mm", "force": "kN"})
+    for method in ("modal", "modal_dc", "balanced"):
+        red = reduce(sys, radius_rad_s=200.0, method=method).model  # type: ignore[arg-type]
+        assert (red.inputs, red.outputs, dict(red.units)) == (("force", "cut"), ("tip", "base"), dict(sys.units))
+    assert modal_form(sys).model.outputs == ("tip", "base")
+    bal = reduce(sys, radius_rad_s=200.0, method="balanced").model
+    np.testing.assert_array_equal(bal.D, D)  # truncation keeps the feedthrough
+    phys = two_mass_physical()
+    withunits = StateSpace.from_arrays(phys.A, phys.B, phys.C, phys.D, phys.inputs, phys.outputs, {"length": "mm"})
+    out = measured_state_form(withunits, ["y_a", "y_t", "dy_a", "dy_t"])
+    assert dict(out.units) == dict(withunits.units)
+
+
+def test_default_radius_is_700_rad_s() -> None:
+    A = np.diag([-3.0, -700.5, -699.5])
+    sys = StateSpace.from_arrays(A, np.ones((3, 1)), np.ones((1, 3)))
+    res = reduce(sys)
+    assert res.radius_rad_s == 700.0 and res.model.n_states == 2
+
+
+def test_a_zero_radius_is_refused_even_with_a_pole_at_zero_and_a_small_band_is_fine() -> None:
+    A = np.diag([0.0, -5.0])
+    sys = StateSpace.from_arrays(A, np.ones((2, 1)), np.ones((1, 2)))
+    with pytest.raises(InvalidParameterError) as err:
+        reduce(sys, radius_rad_s=0.0)
+    assert err.value.field == "radius_rad_s" and "positive" in str(err.value)
+    lag, _ = hidden()
+    assert reduce(lag, radius_rad_s=200.0, band_rad_s=0.5).error_report.band_rad_s == 0.5
+
+
+def test_slow_resonances_below_1_rad_s_join_the_grid() -> None:
+    A = np.zeros((4, 4))
+    A[:2, :2] = osc(0.5, 0.01)
+    A[2:, 2:] = osc(400.0, 0.05)
+    sys = StateSpace.from_arrays(A, np.ones((4, 1)), np.ones((1, 4)))
+    rep = reduce(sys, radius_rad_s=10.0).error_report
+    # 400 log points plus the in-band resonance at 0.5 sqrt(1 - 1e-4) rad/s
+    assert rep.n_frequencies == 401
+
+
+def test_a_resonance_on_the_axis_is_refused_not_a_division_warning() -> None:
+    # an undamped mode: the grid holds its frequency, where G is infinite
+    A = np.zeros((4, 4))
+    A[:2, :2] = [[0.0, 10.0], [-10.0, 0.0]]
+    A[2:, 2:] = osc(100.0, 0.01)
+    sys = StateSpace.from_arrays(A, np.ones((4, 1)), np.ones((1, 4)))
+    with pytest.raises(InvalidParameterError) as err:
+        reduce(sys, radius_rad_s=50.0)
+    assert err.value.field == "radius_rad_s"
+
+
+def test_an_overflowing_reduced_model_alone_is_refused() -> None:
+    lag = StateSpace.from_arrays([[-1.0]], [[1.0]], [[1.0]])
+    integrator = StateSpace.from_arrays([[0.0]], [[1.0]], [[1.0]])
+    with pytest.raises(InvalidParameterError):
+        error_report(lag, integrator, 1e-320)
+    with pytest.raises(InvalidParameterError):
+        error_report(integrator, lag, 1e-320)
+
+
+def test_relative_errors_of_a_channel_with_a_small_gain() -> None:
+    # peak |G| well below 1: the errors are still relative to |G| itself
+    sys, _ = hidden()
+    small = StateSpace.from_arrays(sys.A, sys.B * 1e-6, sys.C, sys.D * 1e-6)
+    red = reduce(small, radius_rad_s=200.0).model
+    rep = error_report(small, red, 150.0, points=30)
+    lam = np.linalg.eigvals(small.A)
+    grid = np.unique(np.concatenate([np.geomspace(0.15, 150.0, 30),
+                                     np.abs(lam.imag[(lam.imag > 0) & (np.abs(lam) <= 150.0)])]))
+    g = np.array([G(small, w)[0, 0] for w in grid])
+    gr = np.array([G(red, w)[0, 0] for w in grid])
+    assert np.abs(g).max() < 1.0
+    np.testing.assert_allclose(rep.channels[0].max_relative, np.max(np.abs(gr - g) / np.abs(g)), rtol=1e-6)
