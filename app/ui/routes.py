@@ -1,7 +1,10 @@
 """The ``/ui/`` pages: library, model, design, diagnosis, synthesis, sessions, shared links.
 
 Pages are Jinja2 templates rendered on the server with a small JSON bootstrap; the ES
-modules in ``app/ui/static/js`` fetch everything else from the JSON API (``/api/v1``).
+modules in ``app/ui/static/js`` fetch everything else from the JSON API (``/api/v1``), with
+the tab's token where the server wants one. The bootstrap holds only what the URL says (ids,
+a share token): no page reads the database on the server, except ``/ui/shared/{token}``,
+whose URL is itself the read credential of its one session.
 Plotly.js is served from the installed ``plotly`` Python package at
 ``/ui/static/plotly.min.js``: no page loads anything from another host.
 """
@@ -112,12 +115,15 @@ def _restore(request: Request, name: str, state: dict[str, Any], boot: dict[str,
 
 
 @router.get("/sessions/{session_id}", response_class=HTMLResponse)
-def session_page(request: Request, session_id: Id, db: SessionDep) -> HTMLResponse:
-    try:
-        row = sessions.get_row(db, session_id)
-    except NotFoundError as exc:
-        return _not_found(request, exc)
-    return _restore(request, row.name, dict(row.state), {"session_id": row.id, "read_only": False})
+def session_page(request: Request, session_id: Id) -> HTMLResponse:
+    """A shell with only the id from the URL: the database is not read here, in any auth mode.
+
+    ``session.js`` loads ``/api/v1/sessions/{id}`` with the tab's token and restores the page
+    from it, so in token mode this HTML tells nothing without a token, not even whether the
+    session exists (a missing one is the API's 404, shown in the page).
+    """
+    return _page(request, "session.html", f"Session {session_id}",
+                 {"page": "session", "session_id": session_id, "read_only": False})
 
 
 @router.get("/shared/{token}", response_class=HTMLResponse)

@@ -88,16 +88,22 @@ def test_refusals_name_the_field_and_write_nothing(client: TestClient, row_count
     assert row_counts() == before
 
 
-def test_ui_pages_restore_sessions_and_refuse_unknown_ones_with_a_message(client: TestClient) -> None:
+def test_ui_session_pages_are_shells_and_shared_pages_restore_on_the_server(client: TestClient) -> None:
     sid = client.post("/api/v1/sessions", json={"name": "restore me </script>", "state": STATE}).json()["id"]
+    # /ui/sessions/{id}: only the id; session.js loads the session from the API (the same in every auth mode)
     page = client.get(f"/ui/sessions/{sid}")
-    assert page.status_code == 200 and 'src="/ui/static/js/design.js"' in page.text
-    assert "</script>\"" not in page.text and "restore me <\\/script>" in page.text  # the bootstrap JSON is escaped
+    assert page.status_code == 200 and 'src="/ui/static/js/session.js"' in page.text
+    assert f'{{"page": "session", "session_id": {sid}, "read_only": false}}' in page.text
+    assert "restore me" not in page.text and STATE["notes"] not in page.text
+    missing = client.get("/ui/sessions/987654321")  # a missing session: the same shell (the API's 404 shows in the page)
+    assert missing.status_code == 200 and missing.text.replace("987654321", str(sid)) == page.text
+    assert client.get("/ui/sessions/0").json()["field"] == "session_id"
+    # /ui/shared/{token}: the link is the credential, the page restores its session on the server
     url = client.post(f"/api/v1/sessions/{sid}/share").json()["url"]
     shared = client.get(url)
     assert shared.status_code == 200 and '"read_only": true' in shared.text and f'"session_id": {sid}' not in shared.text
-    missing = client.get("/ui/sessions/999999")
-    assert missing.status_code == 404 and "session 999999 does not exist" in missing.text
+    assert 'src="/ui/static/js/design.js"' in shared.text and STATE["notes"] in shared.text
+    assert "</script>\"" not in shared.text and "restore me <\\/script>" in shared.text  # the bootstrap JSON is escaped
     assert client.get("/ui/shared/not-a-valid-token-at-all").status_code == 404
     for path in ("/ui/", "/ui/diagnose", "/ui/models/1", "/ui/models/1/synthesize", "/ui/rigs/1/design"):
         r = client.get(path)

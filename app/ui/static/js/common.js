@@ -63,8 +63,10 @@ export function errorBox(err, context) {
 function tokenForm() {
   const id = `token-${Math.random().toString(36).slice(2, 8)}`;
   const input = el("input", { id, type: "password", autocomplete: "off", size: 28 });
-  const form = el("form", { class: "token-form" }, el("label", { for: id }, "API token "), input,
-    el("button", { type: "submit" }, "Use this token"));
+  const form = el("form", { class: "token-form" },
+    el("p", { class: "login-hint" }, "This server needs an API token: log in with a token to see its data " +
+      "(a read token shows it, saving needs a write token; it is kept for this browser tab only)."),
+    el("label", { for: id }, "API token "), input, el("button", { type: "submit" }, "Use this token"));
   form.addEventListener("submit", (e) => {
     e.preventDefault();
     if (!input.value.trim()) return;

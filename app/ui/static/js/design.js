@@ -177,11 +177,13 @@ function getState() {
   return { page: "design", rig_id: rigId, kd_Ns_per_m: S ? S.kd_Ns_per_m[idx] : null, kd_index: idx,
     zeta_min: Number($("zeta-min").value), b_max_floor: Number($("bmax-floor").value), notes: $("notes").value };
 }
+// The inputs at once (they show even when the sweep cannot load, e.g. with a read-only token);
+// K_D and the requirement bands once the sweep is there.
 function applyState(st) {
-  if (!S) { pending = st; return; }
   if (typeof st.zeta_min === "number") $("zeta-min").value = String(st.zeta_min);
   if (typeof st.b_max_floor === "number") $("bmax-floor").value = String(st.b_max_floor);
   if (typeof st.notes === "string") $("notes").value = st.notes;
+  if (!S) { pending = st; return; }
   requirementsChanged();
   if (typeof st.kd_Ns_per_m === "number") update(nearest(st.kd_Ns_per_m));
 }
