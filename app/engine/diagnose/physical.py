@@ -446,7 +446,10 @@ class _ParameterProposer:
         s = sens[path]
         for lead in leaders:
             t = sens[lead]
-            cos = float(s @ t) / float(np.sqrt((s @ s) * (t @ t)))
+            norm = float(np.sqrt((s @ s) * (t @ t)))
+            if norm == 0.0:
+                continue  # a parameter the response does not see is no one's partner
+            cos = float(s @ t) / norm
             if abs(cos) > threshold:
                 # s ~ alpha t: the data fix d log(leader) + alpha d log(path), i.e. leader + a * path with
                 # a = alpha * leader / path (linearised at the model's values)
