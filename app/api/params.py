@@ -20,6 +20,7 @@ from typing import Annotated, Any
 from fastapi import Depends, Path, Query
 
 from app.api.deps import SettingsDep
+from app.config import Settings
 from app.domains.kit.pages import check_limit
 from app.domains.validation import MAX_ID
 
@@ -33,6 +34,10 @@ def id_filter(description: str) -> Any:
     """An optional ``?..._id=`` filter of a list, bounded like a path id."""
     return Query(ge=1, le=MAX_ID, description=description)
 
+
+#: The page-size bound the OpenAPI document states: the default of HILSTAB_MAX_PAGE_SIZE (a server
+#: configured lower refuses more with 422 naming ``limit``; the check is at run time).
+DOCUMENTED_MAX_PAGE_SIZE: int = Settings.model_fields["MAX_PAGE_SIZE"].default
 
 ModelId = Annotated[int, path_id("Model id.")]
 RigId = Annotated[int, path_id("Rig (version) id.")]
@@ -51,7 +56,8 @@ class Page:
 
 def pagination(
     settings: SettingsDep,
-    limit: Annotated[int, Query(ge=1, description="Page size (at most HILSTAB_MAX_PAGE_SIZE).")] = 50,
+    limit: Annotated[int, Query(ge=1, description="Page size (at most HILSTAB_MAX_PAGE_SIZE).",
+                                json_schema_extra={"maximum": DOCUMENTED_MAX_PAGE_SIZE})] = 50,
     offset: Annotated[int, Query(ge=0, le=MAX_ID, description="Rows to skip.")] = 0,
 ) -> Page:
     """The ``limit``/``offset`` query parameters; 422 naming ``limit`` above ``HILSTAB_MAX_PAGE_SIZE``."""

@@ -32,11 +32,18 @@ def no_nul_anywhere(value: Any) -> Any:
     return value
 
 
+#: The OpenAPI pattern of text without NUL (documentation only: the check is ``no_nul``, whose
+#: message names the character; fuzzers read it, tests/api/test_schemathesis.py).
+NO_NUL_PATTERN = r"^[^\u0000]*$"
+
 #: Text without NUL characters.
-Text = Annotated[str, AfterValidator(no_nul)]
+Text = Annotated[str, Field(json_schema_extra={"pattern": NO_NUL_PATTERN}), AfterValidator(no_nul)]
 #: A channel, state or object name: 1 to 200 characters, no NUL.
-Name = Annotated[str, Field(min_length=1, max_length=200), AfterValidator(no_nul)]
-#: Free JSON metadata whose strings contain no NUL.
-JSONObject = Annotated[dict[str, Any], AfterValidator(no_nul_anywhere)]
+Name = Annotated[str, Field(min_length=1, max_length=200, json_schema_extra={"pattern": NO_NUL_PATTERN}),
+                 AfterValidator(no_nul)]
+#: Free JSON metadata whose strings contain no NUL (the keys' rule is in the schema; the values'
+#: would need a recursive schema, so it is said in words).
+JSONObject = Annotated[dict[str, Any], Field(json_schema_extra={"propertyNames": {"pattern": NO_NUL_PATTERN}}),
+                       AfterValidator(no_nul_anywhere)]
 #: A database id (PostgreSQL INTEGER).
 MAX_ID = 2**31 - 1

@@ -9,14 +9,28 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.domains.validation import MAX_ID, JSONObject
 
+#: The outline of a policy for the OpenAPI document (app.engine.approval.policy.parse_policy checks the rest:
+#: each check's kind and limits, the subject's keys).
+POLICY_SCHEMA: dict[str, Any] = {
+    "required": ["name", "check"],
+    "additionalProperties": False,
+    "properties": {
+        "name": {"type": "string", "minLength": 1, "maxLength": 200},
+        "subject": {"type": "object"},
+        "check": {"type": "array", "minItems": 1, "maxItems": 50,
+                  "items": {"type": "object", "required": ["kind"], "properties": {"kind": {"type": "string"}}}},
+    },
+}
+
 
 class ApprovalCreate(BaseModel):
     """Run a policy on stored objects and store the verdict."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "model_id": 3, "policy": {"name": "stable", "check": [{"kind": "stable"}]}}]})
 
     policy: JSONObject = Field(description="The policy TOML as JSON: name, [[check]] list, optional [subject] "
-                               "with ids and measurement_units (docs/approval.md).")
+                               "with ids and measurement_units (docs/approval.md).", json_schema_extra=POLICY_SCHEMA)
     model_id: int = Field(ge=1, le=MAX_ID, description="The model to judge.")
     measurement_id: int | None = Field(default=None, ge=1, le=MAX_ID, description="For fit and diagnosis checks.")
     controller_id: int | None = Field(default=None, ge=1, le=MAX_ID, description="For the controller check.")

@@ -30,8 +30,14 @@ def _binary(*media: str) -> dict[int | str, dict[str, Any]]:
                                                          for m in media}}}
 
 
-@router.get("/models/{model_id}/export", response_class=Response,
-            responses=_binary("application/x-matlab-data", "text/x-python", "application/json"))
+def _model_files() -> dict[int | str, dict[str, Any]]:
+    """The .mat and .py files, and the JSON file: the body of ``POST /models`` (re-importable as is)."""
+    files = _binary("application/x-matlab-data", "text/x-python")
+    files[200]["content"]["application/json"] = {"schema": {"$ref": "#/components/schemas/ModelCreate"}}
+    return files
+
+
+@router.get("/models/{model_id}/export", response_class=Response, responses=_model_files())
 def export_model(
     model_id: ModelId, session: SessionDep,
     format: Annotated[ModelExportFormat, Query(description="mat, python-control (.py) or json.")] = "json",

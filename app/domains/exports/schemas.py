@@ -18,7 +18,8 @@ class DiscretizeRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    sample_time_s: float = Field(gt=0, le=10.0, description="Sample time T of the target, s.")
+    # 1 ns at the least: a denormal T (5e-324) made the Nyquist frequency pi/T infinite (issue 15, schemathesis)
+    sample_time_s: float = Field(ge=1e-9, le=10.0, description="Sample time T of the target, s.")
     method: Literal["tustin", "zoh", "prewarp"] = Field(
         default="tustin", description="tustin (bilinear), zoh (zero-order hold) or prewarp (Tustin exact at "
         "prewarp_rad_s).")

@@ -189,7 +189,9 @@ PARAMS_OF_KIND: dict[str, type[BaseModel]] = {
 class JobCreate(BaseModel):
     """``{"kind", "params"}``; params as in RobustBmaxParams, MillingChartParams or SweepParams."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"kind": "milling_chart", "params": {
+        "model_id": 3, "milling": {"teeth": 2, "K_t_N_per_mm2": 600.0, "K_r": 0.3, "radial_immersion": 0.5},
+        "spindle_speed_rpm": [3000.0, 9000.0], "points": 5}}]})
 
     kind: Literal["robust_bmax", "milling_chart", "sweep"] = Field(description="What to run.")
     params: JSONObject = Field(description="The kind's parameters: robust_bmax {rig_id | preset, parameters, "

@@ -45,10 +45,11 @@ _UPLOAD_OPENAPI: dict[str, Any] = {
                     "required": ["file", "name"],
                     "properties": {
                         "file": {"type": "string", "format": "binary", "description": _CSV_DOC},
-                        "name": {"type": "string", "maxLength": 200},
+                        "name": {"type": "string", "minLength": 1, "maxLength": 200, "pattern": r"^[^\u0000]*\S[^\u0000]*$",
+                                 "description": "Unique name (not blank)."},
                         "units": {"type": "string", "description": 'JSON, e.g. {"length": "mm", "force": "N"}'},
                         "description": {"type": "string"},
-                        "rig_id": {"type": "integer"},
+                        "rig_id": {"type": "integer", "minimum": 1},
                         "channel_map": {"type": "string", "description": 'JSON, e.g. {"12:+1": "w", "2:+1": "y_t"}'},
                         "quantity": {"type": "string", "enum": ["displacement", "velocity", "acceleration"]},
                         "frequency_unit": {"type": "string", "enum": ["Hz", "rad/s"]},
@@ -60,7 +61,10 @@ _UPLOAD_OPENAPI: dict[str, Any] = {
             },
             "application/json": {"schema": {"$ref": "#/components/schemas/MeasurementCreate"}},
         },
-    }
+    },
+    # declared here, not in ERROR_RESPONSES: only this route reads its body by hand and refuses other types
+    "responses": {"415": {"description": "Neither multipart/form-data nor JSON (Content-Type is named).",
+                          "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}}}},
 }
 
 

@@ -37,7 +37,9 @@ class LevelIn(BaseModel):
 class MeasurementCreate(BaseModel):
     """JSON body: one grid with ``omega_rad_s`` and ``channels``, or several ``levels``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "name": "example-frf", "omega_rad_s": [100.0, 500.0, 1000.0], "channels": [
+            {"output": "y_t", "input": "w", "real": [1e-6, -2e-6, -1e-7], "imag": [-1e-7, -3e-6, -1e-8]}]}]})
 
     name: Name
     omega_rad_s: list[float] | None = Field(default=None, description="Strictly increasing, > 0, rad/s.")

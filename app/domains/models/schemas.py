@@ -13,18 +13,27 @@ from app.domains.validation import JSONObject, Name, Text
 
 Matrix = list[list[float]]
 
+def non_empty_matrix(schema: dict[str, Any]) -> None:
+    """At least one row of at least one entry, in the OpenAPI document (the engine refuses an empty A,
+    B or C naming it; the shapes' agreement, n x n, n x m, p x n, is beyond JSON Schema and said in
+    the descriptions)."""
+    schema["minItems"] = 1
+    schema["items"]["minItems"] = 1
+
 UNITS_DOC = 'Units of the numbers: {"length": "m"|"mm"|"um", "force": "N"|"kN", "time": "s"}; missing keys are SI.'
 
 
 class ModelCreate(BaseModel):
     """The model POST body (also the MODEL.json file of the CLI)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "name": "example-tool-mode", "A": [[0.0, 1.0], [-298116.0, -15.8]], "B": [[0.0], [1.0]], "C": [[1.0, 0.0]],
+        "inputs": ["w"], "outputs": ["y_t"], "units": {"length": "mm", "force": "N", "time": "s"}}]})
 
     name: Name = Field(description="Unique name.")
-    A: Matrix = Field(description="n x n state matrix, list of rows.")
-    B: Matrix = Field(description="n x m input matrix.")
-    C: Matrix = Field(description="p x n output matrix.")
+    A: Matrix = Field(description="n x n state matrix, list of rows.", json_schema_extra=non_empty_matrix)
+    B: Matrix = Field(description="n x m input matrix.", json_schema_extra=non_empty_matrix)
+    C: Matrix = Field(description="p x n output matrix.", json_schema_extra=non_empty_matrix)
     D: Matrix | None = Field(default=None, description="p x m feedthrough; zeros when omitted.")
     inputs: list[Name] | None = Field(default=None, description="m input names (u1.. when omitted).")
     outputs: list[Name] | None = Field(default=None, description="p output names (y1.. when omitted).")

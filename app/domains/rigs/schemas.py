@@ -22,7 +22,8 @@ JSONList = Annotated[list[Any], AfterValidator(no_nul_anywhere)]
 class RigCreate(BaseModel):
     """A rig description (SI units), or ``{"preset": "seed-rig"}`` to store a shipped preset."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"preset": "seed-rig",
+                                                                               "name": "example-rig"}]})
 
     preset: Text | None = Field(default=None, description="Store this shipped preset (the other fields override it).")
     name: Text | None = Field(default=None, max_length=200, description="Rig name.")

@@ -44,10 +44,32 @@ class ModelSynthesizeRequest(SynthesizeOptions):
         default_factory=dict, description='{"performance": {"y_t": 1.0}, "control": rho} (rho defaults relative to the model).')
 
 
+_MATRIX = {"type": "array", "minItems": 1, "items": {"type": "array", "items": {"type": "number"}}}
+_NAMES = {"type": "array", "items": {"type": "string", "minLength": 1, "maxLength": 200}}
+
+#: What ``plant_from_dict`` accepts, for the OpenAPI document (the block sizes must also agree).
+PLANT_SCHEMA: dict[str, Any] = {
+    "required": ["A", "B1", "B2", "C1", "C2"],
+    "additionalProperties": False,
+    "properties": {
+        **{k: _MATRIX for k in ("A", "B1", "B2", "C1", "C2", "D11", "D12", "D21", "D22")},
+        **{k: _NAMES for k in ("w", "u", "z", "y")},
+        "cutting": {"type": "object", "additionalProperties": False,
+                    "properties": {"w": {"type": "integer", "minimum": 0}, "z": {"type": "integer", "minimum": 0}}},
+    },
+}
+
+
 class PlantSynthesizeRequest(SynthesizeOptions):
+    """Design for a generalised plant given in the body (the example: LQR of a first-order lag, z = [x; u])."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"method": "lqr", "plant": {
+        "A": [[-1.0]], "B1": [[1.0]], "B2": [[1.0]], "C1": [[1.0], [0.0]], "C2": [[1.0]], "D12": [[0.0], [1.0]]}}]})
+
     plant: dict[str, Any] = Field(
         description='Generalised plant {"A", "B1", "B2", "C1", "C2", "D11", "D12", "D21", "D22"} (w, u inputs; z, y '
-        'outputs); optional names "w", "u", "z", "y" and "cutting": {"w": i, "z": j} for bmax.')
+        'outputs); optional names "w", "u", "z", "y" and "cutting": {"w": i, "z": j} for bmax.',
+        json_schema_extra=PLANT_SCHEMA)
 
     @field_validator("plant", mode="before")
     @classmethod

@@ -620,7 +620,8 @@ def _frf_parameters(desc: RigDescription, parameters: Any, bounds: Any) -> list[
         else:
             raise InvalidParameterError(f"bounds[{p!r}] must be [lower, upper]", field=f"bounds.{p}")
         raw.append({"path": p, "lower": lo, "upper": hi})
-    unknown = sorted(set(bounds or {}) - {r["path"] for r in raw})
+    # a mapping without "path" is refused by parse_parameters below, naming the entry
+    unknown = sorted(set(bounds or {}) - {r.get("path") for r in raw})
     if unknown:
         raise InvalidParameterError(f"bounds name parameters not fitted: {unknown}", field="bounds")
     ps = parse_parameters(desc, raw)
