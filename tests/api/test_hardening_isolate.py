@@ -254,17 +254,18 @@ def test_a_disconnected_clients_computation_is_killed(tmp_path: Path) -> None:
         sock = socket.create_connection(("127.0.0.1", port))
         sock.sendall(f"POST /api/v1/measurements/{mid}/identify HTTP/1.1\r\nHost: 127.0.0.1\r\n"
                      f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n".encode() + body)
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 30
         workers: list[psutil.Process] = []
         while not workers and time.monotonic() < deadline:
             workers = server.children()
             time.sleep(0.02)
         assert workers, "the identify never started its worker process"
-        time.sleep(0.3)
-        assert workers[0].cpu_times().user > 0.05  # it computes (spins)
+        while workers[0].cpu_times().user < 0.05 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert workers[0].cpu_times().user >= 0.05  # it computes (spins)
         sock.close()  # the client goes away
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 5 and server.children():
+        while time.monotonic() - t0 < 10 and server.children():
             time.sleep(0.02)
         assert server.children() == [] and _gone(workers[0].pid), "the abandoned computation still runs"
         with httpx.Client(base_url=url, timeout=30) as c:

@@ -28,15 +28,17 @@ from app.domains.rigs.service import checked_description
 router = APIRouter(tags=["stability"], route_class=BodyRoute)
 
 @router.post("/models/{model_id}/stability", response_model=StabilityRead)
-def model_stability(model_id: ModelId, body: StabilityRequest, session: SessionDep) -> dict[str, Any]:
+def model_stability(model_id: ModelId, body: StabilityRequest, session: SessionDep,
+                    settings: SettingsDep) -> dict[str, Any]:
     """b_max = -1/(2 min Re G) of a channel, turning lobes with envelope, optional zero-order milling lobes."""
-    return service.stability(session, model_id, body)
+    return service.stability(session, model_id, body, settings)
 
 
 @router.post("/models/{model_id}/root-locus", response_model=RootLocusRead)
-def model_root_locus(model_id: ModelId, body: RootLocusRequest, session: SessionDep) -> dict[str, Any]:
+def model_root_locus(model_id: ModelId, body: RootLocusRequest, session: SessionDep,
+                     settings: SettingsDep) -> dict[str, Any]:
     """Root locus of the static loop u = -k y: tracked branches, open-loop poles, zeros."""
-    return service.root_locus(session, model_id, body)
+    return service.root_locus(session, model_id, body, settings)
 
 
 @router.post("/rigs/{rig_id}/root-locus", response_model=RigRootLocusRead)

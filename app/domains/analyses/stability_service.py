@@ -14,6 +14,7 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.domains import budget
 from app.domains.analyses.service import Subjects, cached_analysis
 from app.domains.analyses.stability_schemas import (
     MillingChannel,
@@ -27,6 +28,7 @@ from app.domains.measurements import service as meas_service
 from app.domains.models.service import get_row as get_model_row
 from app.domains.models.service import to_state_space
 from app.domains.rigs.service import checked_description
+from app.engine.core import cost
 from app.engine.core.fdata import FrequencyData
 from app.engine.core.statespace import StateSpace
 from app.engine.stability.analysis import (
@@ -78,8 +80,11 @@ def pd_optimum_result(rig: RigModel, body: PDOptimumRequest) -> dict[str, Any]:
 # ------------------------------------------------------------------ stored subjects
 
 
-def stability(session: Session, model_id: int, body: StabilityRequest) -> dict[str, Any]:
+def stability(session: Session, model_id: int, body: StabilityRequest, settings: Settings | None = None,
+              ) -> dict[str, Any]:
     row = get_model_row(session, model_id)
+    budget.check_cost(settings, cost.stability(row.n_states, body.envelope_points, body.lobes or 0), "model_id",
+                      budget.SMALLER)
     meas_id = body.milling.measurement_id if body.milling is not None else None
     meas_row = None if meas_id is None else meas_service.get_row(session, meas_id, field="milling.measurement_id")
     # the measured sets are loaded here (a lazy load): the computation runs without the session
@@ -93,8 +98,11 @@ def stability(session: Session, model_id: int, body: StabilityRequest) -> dict[s
     return {**stored.result, "analysis": stored.meta()}
 
 
-def root_locus(session: Session, model_id: int, body: RootLocusRequest) -> dict[str, Any]:
+def root_locus(session: Session, model_id: int, body: RootLocusRequest, settings: Settings | None = None,
+               ) -> dict[str, Any]:
     row = get_model_row(session, model_id)
+    budget.check_cost(settings, cost.root_locus(row.n_states, body.points), "points", budget.SMALLER,
+                      floor=(cost.root_locus(row.n_states, 2), "model_id"))
     stored = cached_analysis(session, "root_locus", Subjects(model_id=row.id), body.model_dump(mode="json"),
                              lambda: model_root_locus_result(to_state_space(row), body))
     return {**stored.result, "analysis": stored.meta()}
@@ -102,6 +110,9 @@ def root_locus(session: Session, model_id: int, body: RootLocusRequest) -> dict[
 
 def rig_root_locus(session: Session, rig_id: int, body: RigRootLocusRequest, settings: Settings) -> dict[str, Any]:
     desc = checked_description(session, rig_id, settings)
+    n = desc.n_states()
+    budget.check_cost(settings, cost.rig_root_locus(n, body.points), "points", budget.SMALLER,
+                      floor=(cost.rig_root_locus(n, 2), "rig_id"))
     stored = cached_analysis(session, "rig_root_locus", Subjects(rig_id=rig_id), body.model_dump(mode="json"),
                              lambda: rig_root_locus_result(build_rig(desc), body))
     return {**stored.result, "analysis": stored.meta()}
@@ -109,6 +120,9 @@ def rig_root_locus(session: Session, rig_id: int, body: RigRootLocusRequest, set
 
 def rig_pd_optimum(session: Session, rig_id: int, body: PDOptimumRequest, settings: Settings) -> dict[str, Any]:
     desc = checked_description(session, rig_id, settings)
+    n = desc.n_states()
+    budget.check_cost(settings, cost.pd_optimum(n, body.points), "points", budget.AS_JOB,
+                      floor=(cost.pd_optimum(n, 2), "rig_id"))
     stored = cached_analysis(session, "pd_optimum", Subjects(rig_id=rig_id), body.model_dump(mode="json"),
                              lambda: pd_optimum_result(build_rig(desc), body))
     return {**stored.result, "analysis": stored.meta()}

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Request
 
 from app.api.body import BodyRoute
-from app.api.deps import SessionDep
+from app.api.deps import SessionDep, SettingsDep
 from app.api.params import ModelId
 from app.domains.analyses.service import Subjects
 from app.domains.diagnosis import service
@@ -21,7 +21,7 @@ router = APIRouter(prefix="/models", tags=["diagnosis"], route_class=BodyRoute)
 
 @router.post("/{model_id}/diagnose", response_model=DiagnosisRead, responses=JOB_ACCEPTED)
 def diagnose(
-    model_id: ModelId, body: DiagnoseRequest, session: SessionDep, request: Request,
+    model_id: ModelId, body: DiagnoseRequest, session: SessionDep, request: Request, settings: SettingsDep,
 ) -> Any:
     """Trace the model's misfit to a measurement to named effects; store the augmented model."""
     if body.run_as_job:  # issue 14
@@ -29,4 +29,4 @@ def diagnose(
         get_measurement_row(session, body.measurement_id, field="measurement_id")
         return run_as_job(session, request, "diagnose", body, lambda s, b: service.diagnose(s, model_id, b),
                           Subjects(model_id=model_id, measurement_id=body.measurement_id))
-    return service.diagnose(session, model_id, body)
+    return service.diagnose(session, model_id, body, settings)

@@ -17,19 +17,29 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from app.config import Settings
+from app.domains import budget
 from app.domains.analyses.service import Subjects, cached_analysis
 from app.domains.diagnosis.schemas import DiagnoseRequest
 from app.domains.kit import isolate
 from app.domains.measurements import service as meas_service
 from app.domains.models.service import get_row, store_model, to_state_space
 from app.domains.rigs import service as rigs_service
+from app.engine.core import cost
 from app.engine.diagnose import diagnose as engine_diagnose
 
 
-def diagnose(session: Session, model_id: int, body: DiagnoseRequest) -> dict[str, Any]:
+def diagnose(session: Session, model_id: int, body: DiagnoseRequest, settings: Settings | None = None,
+             ) -> dict[str, Any]:
     """Run the diagnosis of model ``model_id`` against ``body.measurement_id``."""
     row = get_row(session, model_id)
     meas_row = meas_service.get_row(session, body.measurement_id, field="measurement_id")
+    # the sizes from the stored columns, before any array is read (413 naming the larger subject)
+    points = sum(s.points for s in meas_row.sets)
+    channels = max((len(s.channels) for s in meas_row.sets), default=0)
+    estimate = cost.diagnose(row.n_states, points, channels)
+    budget.check_cost(settings, estimate, "measurement_id", budget.AS_JOB,
+                      floor=(cost.diagnose(row.n_states, 1, channels), "model_id"))
     request = body.model_dump(mode="json", exclude={"measurement_id"})
     # the inputs are loaded before the connection is released (cached_analysis) and the engine runs
     sys_ = to_state_space(row)

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 
 from app.config import Settings
 from app.db.session import release_connection
+from app.domains import budget
 from app.domains.errors import InvalidRequestError
 from app.domains.identification.schemas import (
     CompareRead,
@@ -21,6 +22,8 @@ from app.domains.kit import isolate
 from app.domains.measurements.service import get_row as get_measurement_row
 from app.domains.measurements.service import to_frequency_data
 from app.domains.models.service import detail, get_row, store_model, to_state_space
+from app.engine.core import cost
+from app.engine.core.fdata import FrequencyData
 from app.engine.core.jsonable import plain
 from app.engine.identification.compare import compare as engine_compare
 from app.engine.identification.identify import DEFAULT_MAX_ORDER, pick_level
@@ -28,6 +31,16 @@ from app.engine.identification.identify import identify as engine_identify
 
 #: Highest order ``"auto"`` tries when the request does not say (the engine's default, as the CLI's).
 DEFAULT_AUTO_MAX_ORDER = DEFAULT_MAX_ORDER
+
+
+def check_budget(settings: Settings | None, fd: FrequencyData, body: IdentifyRequest, max_order: int) -> None:
+    """413 when the fit is estimated over the request budgets: naming the order, or the measurement
+    when even order 1 is (:func:`app.engine.core.cost.identify`)."""
+    k = (len(body.outputs) if body.outputs else len(fd.outputs)) * (len(body.inputs) if body.inputs else len(fd.inputs))
+    auto = body.order == "auto"
+    order = max_order if auto else int(body.order)
+    budget.check_cost(settings, cost.identify(order, fd.points, k, auto), "max_order" if auto else "order",
+                      budget.SMALLER, floor=(cost.identify(1, fd.points, k), "measurement_id"))
 
 
 def identify(session: Session, measurement_id: int, body: IdentifyRequest, settings: Settings) -> IdentifyRead:
@@ -46,6 +59,7 @@ def identify(session: Session, measurement_id: int, body: IdentifyRequest, setti
         if body.max_order is not None:
             raise InvalidRequestError("max_order applies only to order 'auto'", field="max_order")
         max_order = limit
+    check_budget(settings, fd, body, max_order)
     release_connection(session)  # the measurement is loaded: no pooled connection held while fitting
     result = isolate.run(lambda: engine_identify(
         fd, body.order, outputs=body.outputs, inputs=body.inputs, omega_min_rad_s=body.omega_min_rad_s,

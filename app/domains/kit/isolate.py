@@ -179,7 +179,13 @@ def run(fn: Callable[[], T], *, what: str, field: str | None = None) -> T:
     if limits.cancel.is_set():
         raise _cancelled(what)
     read_fd, write_fd = os.pipe()
-    pid = os.fork()
+    try:
+        pid = os.fork()
+    except OSError as exc:  # no process to be had (EAGAIN, ENOMEM): busy, not a bug
+        os.close(read_fd)
+        os.close(write_fd)
+        raise ServiceUnavailableError(f"{what} could not start its worker process ({exc.strerror}); retry later",
+                                      code="WorkerFailed", retry_after_s=FAILED_RETRY_AFTER_S) from None
     if pid == 0:  # the child: never returns
         os.close(read_fd)
         _child(fn, write_fd, limits)
@@ -197,27 +203,35 @@ def run(fn: Callable[[], T], *, what: str, field: str | None = None) -> T:
 
 
 def _wait(pid: int, read_fd: int, limits: Limits, what: str) -> tuple[bytes, int]:
-    """Read the child's answer until EOF while watching cancellation and the deadline; reap it."""
+    """Read the child's answer until EOF while watching cancellation and the deadline; reap it.
+
+    Whatever ends the wait early (cancellation, the deadline, an exception here) kills and
+    reaps the child first: no computation outlives its request.
+    """
     chunks: list[bytes] = []
     poller = select.poll()
     poller.register(read_fd, select.POLLIN | select.POLLHUP | select.POLLERR)
-    while True:
-        if limits.cancel.is_set():
+    reaped = False
+    try:
+        while True:
+            if limits.cancel.is_set():
+                raise _cancelled(what)
+            left = limits.deadline - time.monotonic()
+            if left <= 0:
+                raise ServiceUnavailableError(
+                    f"{what} ran past the limit of {limits.seconds:g} s (HILSTAB_MAX_REQUEST_SECONDS) and was "
+                    "stopped; nothing was stored; submit it as a job (POST /api/v1/jobs) or reduce its size",
+                    code="RequestTimeout", retry_after_s=max(1, int(limits.seconds)))
+            if poller.poll(min(POLL_S, left) * 1e3):
+                chunk = os.read(read_fd, 1 << 20)
+                if not chunk:
+                    break
+                chunks.append(chunk)
+        _, status = _waitpid(pid)
+        reaped = True
+    finally:
+        if not reaped:  # never kill a reaped pid: the number may belong to another process by now
             _kill(pid)
-            raise _cancelled(what)
-        left = limits.deadline - time.monotonic()
-        if left <= 0:
-            _kill(pid)
-            raise ServiceUnavailableError(
-                f"{what} ran past the limit of {limits.seconds:g} s (HILSTAB_MAX_REQUEST_SECONDS) and was "
-                "stopped; nothing was stored; submit it as a job (POST /api/v1/jobs) or reduce its size",
-                code="RequestTimeout", retry_after_s=max(1, int(limits.seconds)))
-        if poller.poll(min(POLL_S, left) * 1e3):
-            chunk = os.read(read_fd, 1 << 20)
-            if not chunk:
-                break
-            chunks.append(chunk)
-    _, status = _waitpid(pid)
     return b"".join(chunks), status
 
 

@@ -18,6 +18,7 @@ from app.config import Settings
 from app.db.arrays import pack, unpack
 from app.db.session import release_connection
 from app.db.tables import MODEL_SOURCES, Model
+from app.domains import budget
 from app.domains import provenance as links
 from app.domains.errors import InvalidRequestError, PayloadTooLargeError
 from app.domains.kit import isolate
@@ -34,7 +35,7 @@ from app.domains.models.schemas import (
     PolesRead,
     ProvenanceRead,
 )
-from app.engine.core import frequency, modes
+from app.engine.core import cost, frequency, modes
 from app.engine.core.jsonable import plain
 from app.engine.core.statespace import StateSpace, pole_report
 
@@ -216,8 +217,13 @@ def resolve_grid(req: FrequencyResponseRequest, settings: Settings) -> np.ndarra
 def frequency_response(
     session: Session, model_id: int, req: FrequencyResponseRequest, settings: Settings
 ) -> FrequencyResponseRead:
-    sys = load_state_space(session, model_id)
+    row = get_row(session, model_id)
     omega = resolve_grid(req, settings)
+    outs, ins = len(req.outputs or row.outputs), len(req.inputs or row.inputs)
+    budget.check_cost(settings, cost.frequency_response(row.n_states, len(omega), outs, ins),
+                      "omega_rad_s" if req.omega_rad_s is not None else "points", budget.SMALLER,
+                      floor=(cost.frequency_response(row.n_states, 1, outs, ins), "model_id"))
+    sys = to_state_space(row)
     release_connection(session)  # the model is loaded; the response in a worker process (app.domains.kit.isolate)
     out = isolate.run(lambda: plain(frequency.response(sys, omega, req.outputs, req.inputs).to_dict()),
                       what="the frequency response", field="points")

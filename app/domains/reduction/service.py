@@ -4,17 +4,22 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
+from app.config import Settings
 from app.db.session import release_connection
+from app.domains import budget
 from app.domains.kit import isolate
 from app.domains.models.service import detail, get_row, store_model, to_state_space
 from app.domains.reduction.schemas import ReduceRead, ReduceRequest
+from app.engine.core import cost
 from app.engine.core.jsonable import plain
 from app.engine.structure.modal import reduce as engine_reduce
 
 
-def reduce(session: Session, model_id: int, body: ReduceRequest) -> ReduceRead:
+def reduce(session: Session, model_id: int, body: ReduceRequest, settings: Settings | None = None) -> ReduceRead:
     """Modal or balanced reduction of model ``model_id``; the result is stored (source ``reduced``)."""
     row = get_row(session, model_id)
+    budget.check_cost(settings, cost.reduce(row.n_states), "model_id",
+                      "reduce a smaller model, or split the model first")
     full = to_state_space(row)
     release_connection(session)  # the model is loaded: no pooled connection held while reducing
     res = isolate.run(lambda: engine_reduce(full, body.radius_rad_s, body.method, body.states_as_outputs,

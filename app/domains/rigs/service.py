@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 from app.config import Settings
 from app.db.session import release_connection
 from app.db.tables import Rig
+from app.domains import budget
 from app.domains.errors import InvalidRequestError, PayloadTooLargeError
 from app.domains.kit import isolate
 from app.domains.kit.pages import check_limit
@@ -35,6 +36,7 @@ from app.domains.rigs.schemas import (
     RigSummary,
     RigVersion,
 )
+from app.engine.core import cost
 from app.engine.core.jsonable import plain
 from app.engine.structure.calibrate import calibrate as engine_calibrate
 from app.engine.structure.rig import RigDescription, RigModel, build_rig, list_presets, load_preset
@@ -113,6 +115,8 @@ def build(session: Session, rig_id: int, settings: Settings) -> BuildRead:
 
     A rig version is immutable, so a second build returns the model stored by the first.
     """
+    n = checked_description(session, rig_id, settings).n_states()
+    budget.check_cost(settings, cost.rig_build(n), "rig_id", "use fewer elements (segments[].elements)")
     row, model = _built(session, rig_id, settings)
     existing = repo.fe_model(session, row.id)
     reused = existing is not None
@@ -146,6 +150,15 @@ def modes(session: Session, rig_id: int, count: int, settings: Settings) -> Mode
                                      "mode_criterion": model.description.mode_criterion.to_dict(), "modes": items})
 
 
+def _check_calibration(settings: Settings, desc: RigDescription, evaluations: int, points: int = 0,
+                       channels: int = 0) -> None:
+    """413 naming max_evaluations, or the rig when one evaluation is over budget already."""
+    n = desc.n_states()
+    budget.check_cost(settings, cost.calibrate(n, evaluations, points, channels), "max_evaluations",
+                      "allow fewer evaluations, or calibrate a rig with fewer elements",
+                      floor=(cost.calibrate(n, 1, points, channels), "rig_id"))
+
+
 def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: Settings) -> CalibrateRead:
     """Fit the listed parameters to the targets; store the result as a new version of the rig."""
     row = get_row(session, rig_id)
@@ -156,8 +169,11 @@ def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: S
         from app.domains.measurements import service as meas_service
         from app.engine.structure.calibrate import calibrate_frf
 
-        fds = meas_service.to_frequency_data(meas_service.get_row(session, body.measurement_id,
-                                                                  field="measurement_id"))
+        meas_row = meas_service.get_row(session, body.measurement_id, field="measurement_id")
+        points = sum(s.points for s in meas_row.sets)
+        channels = max((len(s.channels) for s in meas_row.sets), default=0)
+        _check_calibration(settings, desc, body.max_evaluations, points, channels)
+        fds = meas_service.to_frequency_data(meas_row)
         release_connection(session)  # inputs loaded: no pooled connection held while fitting
         result: Any = isolate.run(lambda: calibrate_frf(
             desc, fds, body.parameters, bounds=body.bounds, max_evaluations=body.max_evaluations,
@@ -168,6 +184,7 @@ def calibrate(session: Session, rig_id: int, body: CalibrateRequest, settings: S
         if body.bounds is not None or any(isinstance(p, str) for p in body.parameters):
             raise InvalidRequestError("modal targets take parameters as {path, lower, upper} objects (bounds and "
                                       "plain paths go with measurement_id)", field="parameters")
+        _check_calibration(settings, desc, body.max_evaluations)
         release_connection(session)
         result = isolate.run(lambda: engine_calibrate(
             desc, body.targets, body.parameters, regularisation=body.regularisation, max_evaluations=body.max_evaluations),

@@ -13,11 +13,13 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.domains import budget
 from app.domains.analyses.service import Subjects, cached_analysis
 from app.domains.models.service import store_model
 from app.domains.rigs.service import check_size, description_of
 from app.domains.rigs.service import get_row as get_rig_row
 from app.domains.sessions.schemas import DesignModelRead, DesignModelRequest, DesignSweepRequest
+from app.engine.core import cost
 from app.engine.stability.kdsweep import kd_sweep
 from app.engine.structure.rig import build_rig
 
@@ -26,6 +28,9 @@ def sweep(session: Session, rig_id: int, body: DesignSweepRequest, settings: Set
     row = get_rig_row(session, rig_id)
     desc = description_of(row)
     check_size(desc, settings)
+    n = desc.n_states()
+    budget.check_cost(settings, cost.kd_sweep(n, body.points), "points", budget.SMALLER,
+                      floor=(cost.kd_sweep(n, 2), "rig_id"))
 
     def compute() -> dict[str, Any]:
         return kd_sweep(build_rig(desc), body.kd_min, body.kd_max, body.points, body.output, body.input,
