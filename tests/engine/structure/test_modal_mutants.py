@@ -504,3 +504,24 @@ def test_relative_errors_of_a_channel_with_a_small_gain() -> None:
     gr = np.array([G(red, w)[0, 0] for w in grid])
     assert np.abs(g).max() < 1.0
     np.testing.assert_allclose(rep.channels[0].max_relative, np.max(np.abs(gr - g) / np.abs(g)), rtol=1e-6)
+
+
+def test_real_poles_given_in_descending_order_come_out_ascending() -> None:
+    rng = np.random.default_rng(21)
+    P = rng.standard_normal((5, 5)) + 3 * np.eye(5)
+    A = P @ np.diag([-9.0, -7.0, -5.0, -3.0, -1.0]) @ np.linalg.inv(P)
+    mf = modal_form(StateSpace.from_arrays(A, np.ones((5, 1)), np.ones((1, 5))))
+    np.testing.assert_allclose(np.diag(mf.model.A), [-1.0, -3.0, -5.0, -7.0, -9.0], rtol=1e-10)
+
+
+def test_an_oscillator_after_a_merged_real_pair_is_still_standardised() -> None:
+    # the merged near-defective pair (real, b c >= 0) is left as it is; the faster oscillator
+    # behind it still gets its [[sigma, omega], [-omega, sigma]] form
+    A = np.zeros((4, 4))
+    A[:2, :2] = [[-3.0, 1.0], [0.0, -3.0 - 1e-11]]
+    P = np.array([[1.0, 0.7], [-0.4, 2.0]])
+    A[2:, 2:] = P @ osc(50.0, 0.1) @ np.linalg.inv(P)
+    sys = StateSpace.from_arrays(A, np.ones((4, 1)), np.ones((1, 4)))
+    mf = modal_form(sys)
+    assert mf.blocks == ((0, 2), (2, 2))
+    np.testing.assert_allclose(mf.model.A[2:, 2:], osc(50.0, 0.1), rtol=1e-10)
