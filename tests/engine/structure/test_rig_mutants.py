@@ -608,3 +608,70 @@ def test_presets() -> None:
     with pytest.raises(InvalidParameterError) as err:
         load_preset("seed-rig.json")
     assert err.value.field == "preset" and "seed-rig" in str(err.value)
+
+
+@pytest.mark.parametrize("pd_first", [True, False])
+def test_filtered_pd_loop_equals_the_feedback_algebra_in_either_actuator_order(pd_first: bool) -> None:
+    # eq. (5.7): U = -(K_P + K_D s / (tau s + 1)) Y, with both actuators filtered; the PD
+    # actuator first or second (its filter state is then the second one)
+    doc = small_rig_doc()
+    if not pd_first:
+        doc["actuators"] = doc["actuators"][::-1]
+    desc = RigDescription.from_dict(doc)
+    ipd = 0 if pd_first else 1
+    a = desc.actuators[ipd]
+    bare = copy.deepcopy(doc)
+    bare["actuators"][ipd].update({"ks_N_per_m": 0.0, "kp_N_per_m": 0.0, "kd_Ns_per_m": 0.0, "tau_D_s": 0.0})
+    bare["actuators"][1 - ipd]["tau_D_s"] = 0.0
+    P = build_rig(RigDescription.from_dict(bare)).model
+    rig = build_rig(desc)
+    assert rig.model.n_states == P.n_states + 2
+    assert rig.model.states[-2:] == tuple(f"x_pd_{x.input}" for x in desc.actuators)
+    for s in [5j, 300j, 2000j, 1e4j, -3.0 + 700j]:
+        g = direct_response(P, s)  # rows y_a, y_t, dy_a, dy_t; columns in actuator order
+        k = a.ks_N_per_m - a.kp_N_per_m - a.kd_Ns_per_m * s / (a.tau_D_s * s + 1.0)
+        ya = g[0, :] / (1.0 - g[0, ipd] * k)
+        yt = g[1, :] + g[1, ipd] * k * ya
+        np.testing.assert_allclose(direct_response(rig.model, s), np.vstack([ya, yt, s * ya, s * yt]), rtol=1e-9)
+    if pd_first:
+        A0, A1 = rig.kd_affine()
+        np.testing.assert_array_equal(A0 + a.kd_Ns_per_m * A1, rig.model.A)
+
+
+def test_with_kd_keeps_the_channels_and_states() -> None:
+    rig = build_rig(RigDescription.from_dict(small_rig_doc()))
+    m = rig.with_kd(75.0)
+    assert (m.inputs, m.outputs, dict(m.units), m.states) == (rig.model.inputs, rig.model.outputs,
+                                                              dict(rig.model.units), rig.model.states)
+    np.testing.assert_array_equal(m.B, rig.model.B)
+    np.testing.assert_array_equal(m.C, rig.model.C)
+    assert rig.mode_shapes()[-1].index == 3 and len(rig.mode_shapes()) == 3
+
+
+def test_pd_spring_energy_counts_with_the_base() -> None:
+    # a PD actuator with K_P - k_s = 4e4 N/m and no K_D: a spring at 0.2 m. The pitching share
+    # of mode 1 = (strain energy in the root + 1/2 (K_P - k_s) y^2) / (all strain energy + that),
+    # computed here from the mode shape by the element stiffness matrices
+    acts = [{"input": "u", "position": {"distance_m": 0.2}, "ks_N_per_m": 1e4, "kp_N_per_m": 5e4,
+             "kd_Ns_per_m": 0.0}, {"input": "w", "position": {"distance_m": L}, "controller": "cancelled"}]
+    crit = {"base_parts": ["root"], "tool_parts": ["tip"]}
+    doc = cantilever(n_el=10, actuators=acts, mode_criterion=crit, damping={"type": "modal", "other_zeta": 1e-5})
+    desc = RigDescription.from_dict(doc)
+    rig = build_rig(desc)
+    chain = desc.chain()
+    for shape, mode in zip(rig.mode_shapes(3), rig.modes[:3], strict=True):
+        xi = np.column_stack([shape.deflection, shape.slope_per_m]).ravel()
+        e = chain.element_strain_energy(xi)
+        spring = 0.5 * 4e4 * float(chain.shape_vector(0.2) @ xi) ** 2
+        root = e[chain.segment_of_element == 0].sum()
+        np.testing.assert_allclose(mode.base_energy_share, (root + spring) / (e.sum() + spring), rtol=1e-4)
+        np.testing.assert_allclose(mode.tool_energy_share, e[chain.segment_of_element == 1].sum() /
+                                   (e.sum() + spring), rtol=1e-4)
+
+
+def test_a_path_must_start_with_a_name() -> None:
+    desc = RigDescription.from_dict(small_rig_doc())
+    for path in ["#materials.steel.E_Pa", "?segments[0].length_m"]:
+        with pytest.raises(InvalidParameterError) as err:
+            get_parameter(desc, path)
+        assert err.value.field == path
