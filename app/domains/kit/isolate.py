@@ -47,6 +47,7 @@ Fork safety (the server is multi-threaded; only the forking thread lives on in t
   ``HILSTAB_BLAS_THREADS=1`` is inherited; otherwise the child sets it, 12-19 ms measured);
   :mod:`logging` re-initialises its handler locks after a fork. A lock some other thread held
   at the fork would hang the child, and the deadline kills it then.
+* **Priority.** The child runs at niceness +:data:`WORKER_NICE`: light requests first.
 * **Memory.** ``RLIMIT_AS`` = the address space at the fork + ``HILSTAB_MAX_REQUEST_MEMORY_MB``
   + :data:`MEMORY_MARGIN_MB` (the result's pickle and the interpreter's own growth), so an
   allocation past the budget raises ``MemoryError`` in the child instead of growing the
@@ -90,6 +91,10 @@ MEMORY_MARGIN_MB = 256
 
 #: How often (s) the waiting parent looks at the cancellation event and the deadline.
 POLL_S = 0.02
+
+#: Niceness added in the worker: computing yields the CPU to the server's own threads (the
+#: event loop answering light requests) when the machine is busy, and costs nothing when idle.
+WORKER_NICE = 10
 
 #: Retry-After (s) of a ``WorkerFailed`` answer.
 FAILED_RETRY_AFTER_S = 5
@@ -325,6 +330,8 @@ def _prepare_child(limits: Limits, keep_fd: int) -> None:
         os._exit(70)
     _close_inherited_sockets(keep_fd)
     _forbid_database()
+    with contextlib.suppress(OSError):
+        os.nice(WORKER_NICE)  # on a busy machine the server's event loop (light requests) goes first
     if limits.blas_threads != 1:
         from app.engine.core.threads import limit_blas_threads
 
