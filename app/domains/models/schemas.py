@@ -124,7 +124,8 @@ class PolesRead(ResponseModel):
 class FrequencyResponseRequest(BaseModel):
     """Either an explicit ``omega_rad_s`` list or a grid (``omega_min``, ``omega_max``, ``points``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"omega_min": 100.0, "omega_max": 5000.0, "points": 50}]})
 
     omega_rad_s: list[float] | None = Field(default=None, description="Frequencies, rad/s (>= 0).")
     omega_min: float | None = Field(default=None, description="Grid start, rad/s.")
