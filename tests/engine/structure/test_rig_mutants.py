@@ -675,3 +675,32 @@ def test_a_path_must_start_with_a_name() -> None:
         with pytest.raises(InvalidParameterError) as err:
             get_parameter(desc, path)
         assert err.value.field == path
+
+
+def test_modal_and_nodal_builds_name_and_share_the_same_modes() -> None:
+    doc = small_rig_doc()
+    doc["actuators"][0]["tau_D_s"] = 0.0  # an unfiltered derivative: the velocity rows enter A
+    desc = RigDescription.from_dict(doc)
+    m, n = build_rig(desc, "modal"), build_rig(desc, "nodal")
+    assert m.model.states[:2] == ("omega_eta_1", "omega_eta_2") and m.model.states[20:22] == ("deta_1", "deta_2")
+    assert m.model.states[-1] == "x_pd_w" and n.model.states[0] == "v_2"
+    for s in (10j, 800j, 5e3j):
+        np.testing.assert_allclose(direct_response(n.model, s), direct_response(m.model, s), rtol=1e-6)
+    # the same modes, energy shares and kinds from either coordinate system
+    np.testing.assert_allclose([x.base_energy_share for x in n.modes[:4]], [x.base_energy_share for x in m.modes[:4]],
+                               rtol=1e-5)
+    np.testing.assert_allclose([x.tool_energy_share for x in n.modes[:4]], [x.tool_energy_share for x in m.modes[:4]],
+                               rtol=1e-5, atol=1e-9)
+    assert [x.kind for x in n.modes] == [x.kind for x in m.modes]
+    for a, b in zip(n.mode_shapes(3), m.mode_shapes(3), strict=True):
+        np.testing.assert_allclose(a.deflection, b.deflection, atol=1e-6)
+
+
+def test_a_share_of_exactly_the_minimum_counts() -> None:
+    # one part that is both base and tool: every mode has shares of exactly 1
+    doc = cantilever(n_el=4)
+    doc["segments"] = [dict(doc["segments"][0], part="all", length_m=L, elements=4)]
+    doc["mode_criterion"] = {"base_parts": ["all"], "tool_parts": ["all"], "min_energy_share": 1.0}
+    rig = build_rig(RigDescription.from_dict(doc))
+    assert [m.kind for m in rig.modes[:3]] == ["pitching", "tool_bending", "other"]
+    assert rig.modes[0].base_energy_share == 1.0 and rig.modes[1].tool_energy_share == 1.0
