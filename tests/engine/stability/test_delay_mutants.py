@@ -71,6 +71,62 @@ def test_turning_scalar_delay_equation_converges_to_the_lambert_w_multiplier(cas
     assert abs(exact.imag) > 0.1 or case is SCALAR_CASES[0]
 
 
+def scheme_matrix(alpha: float, G: float, c: float, tau: float, m: int) -> np.ndarray:
+    """The documented first-order semi-discretisation of x' = alpha x + G y(t - tau), y = c x, written
+    out for a scalar: over a step dt = tau / m the delayed y is the line through y_{i-m} and
+    y_{i-m+1}, so x_{i+1} = P x_i + (g0 - g1 / dt) y_{i-m} + (g1 / dt) y_{i-m+1} with P = e^{alpha dt},
+    g0 = G (P - 1) / alpha, g1 = G (P - 1 - alpha dt) / alpha^2; the state is [x_i, y_{i-1} .. y_{i-m}]
+    (for m = 1, y_{i-m+1} is y_i = c x_i itself). One step's matrix."""
+    dt = tau / m
+    P = np.exp(alpha * dt)
+    g0 = G * (P - 1.0) / alpha
+    g1 = G * (P - 1.0 - alpha * dt) / alpha**2
+    M = np.zeros((m + 1, m + 1))
+    M[0, 0] = P
+    M[0, m] += g0 - g1 / dt
+    if m == 1:
+        M[0, 0] += g1 / dt * c
+    else:
+        M[0, m - 1] += g1 / dt
+    M[1, 0] = c
+    for j in range(2, m + 1):
+        M[j, j - 1] = 1.0
+    return M
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 7])
+def test_monodromy_is_the_documented_scheme_for_few_steps(m: int) -> None:
+    a, b, c, w, depth, tau = -1.0, 2.0, 1.5, -0.7, 1.3, 0.8
+    # x' = a x + b depth w (y - y(t - tau)): alpha = a + depth b w c, G = -depth b w
+    mult = monodromy_multipliers(np.array([[a]]), np.array([[b]]), np.array([[c]]), lambda t0, t1: np.array([[w]]),
+                                 depth, tau, m)
+    # one period is m steps of the same map (constant W)
+    ref = np.linalg.eigvals(np.linalg.matrix_power(scheme_matrix(a + depth * b * w * c, -depth * b * w, c, tau, m), m))
+    assert mult.size == m + 1
+    assert same_multiset(mult, ref) < 1e-12
+
+
+def same_multiset(got: np.ndarray, ref: np.ndarray) -> float:
+    d = np.abs(got[:, None] - ref[None, :])
+    r, col = scipy.optimize.linear_sum_assignment(d)
+    return float(np.max(d[r, col]))
+
+
+def test_default_cutting_coefficient_is_one() -> None:
+    a, b, c, _, depth, tau = SCALAR_CASES[0]
+    exact = lambert_multiplier(a - depth * b * c, depth * b * c, tau)
+    r = turning_stability(scalar(a, b, c), 60.0 / tau, depth, steps=80)
+    assert r.spectral_radius == pytest.approx(abs(exact), rel=1e-4)
+
+
+def test_speeds_below_one_rpm_are_speeds() -> None:
+    sys = single_mode(M, WN, ZETA, output="y_t", input="w")
+    r = turning_stability(sys, 0.5, 0.0, steps=2)
+    lam = np.linalg.eigvals(sys.A)
+    assert r.spectral_radius == pytest.approx(np.exp(lam.real.max() * 120.0), rel=1e-6)
+    assert milling_stability(sys, MillingSetup(2, 1.0, 0.3, 0.5), 0.5, 0.0, ("y_t", "w"), steps=2).steps == 2
+
+
 def test_unstable_scalar_delay_equation_is_reported_unstable() -> None:
     # a > 0 and a small delayed feedback: the rightmost root stays in the right half plane
     a, b, c, kf, depth, tau = 0.4, 1.0, 1.0, 1.0, 0.1, 1.0
@@ -266,7 +322,7 @@ def quad_mean(setup: MillingSetup, speed: float, t0: float, t1: float) -> np.nda
     edges = []
     for tooth in range(setup.teeth):
         for edge in (st, ex):
-            for rev in range(-2, 4):
+            for rev in range(-2, 8):
                 t = (edge + 2 * np.pi * rev - 2 * np.pi * tooth / setup.teeth) / om
                 if t0 < t < t1:
                     edges.append(t)
@@ -283,16 +339,17 @@ def quad_mean(setup: MillingSetup, speed: float, t0: float, t1: float) -> np.nda
     MillingSetup(2, 6e8, 0.3, 0.5, "down"),
     MillingSetup(3, 2e8, 0.6, 0.2, "up"),
     MillingSetup(1, 1e8, 0.0, 1.0),
+    MillingSetup(4, 1e8, 0.5, 1.0),  # slotting with 4 teeth: two in the cut at once
 ])
 def test_milling_force_average_against_quadrature(setup: MillingSetup) -> None:
     speed = 6000.0
     rev = 60.0 / speed
     W = _milling_W(setup, speed, ("x", "y"))
     # steps across the entry and exit, one past one revolution (the angle wraps past 2 pi
-    # inside it) and ones in the second revolution
+    # inside it), ones in the second and one in the fifth revolution (W is periodic)
     # (short steps as in use: Gauss-Legendre on 6 points is exact to ~1e-7 only over a whole window)
     for t0, t1 in [(0.0, rev / 40), (0.3 * rev, 0.37 * rev), (0.48 * rev, 0.53 * rev), (0.97 * rev, 1.04 * rev),
-                   (1.45 * rev, 1.5 * rev), (1.11 * rev, 1.14 * rev)]:
+                   (1.45 * rev, 1.5 * rev), (1.11 * rev, 1.14 * rev), (4.7 * rev, 4.76 * rev)]:
         ref = quad_mean(setup, speed, t0, t1)
         np.testing.assert_allclose(W(t0, t1), ref, rtol=1e-9, atol=1e-9 * setup.K_t)
     ref = quad_mean(setup, speed, 0.4 * rev, 0.45 * rev)
