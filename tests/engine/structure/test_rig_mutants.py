@@ -330,6 +330,8 @@ def test_full_document_round_trip_and_chain_properties() -> None:
     assert out["name"] == "r2" and out["description"] == "d" and out["assumptions"] == ["a", "b"]
     assert out["support"] == {"type": "springs", "k_translational_N_per_m": 1e7, "k_rotational_Nm_per_rad": 1e4}
     assert out["damping"] == {"type": "modal", "modes": [{"mode": 1, "zeta": 0.02}], "other_zeta": 0.01}
+    assert desc.damping.type == "modal"
+    assert RigDescription.from_dict(doc_with("damping", {"alpha_per_s": 1.0})).damping.type == "rayleigh"
     assert out["materials"] == {"steel": {"E_Pa": 2.1e11, "density_kg_per_m3": 7850.0},
                                 "al": {"E_Pa": 7.0e10, "density_kg_per_m3": 2700.0}}
     assert out["segments"][0] == {"part": "base", "symbol": "a", "length_m": 0.03, "elements": 3, "material": "al",
@@ -476,6 +478,14 @@ DELETE = object()
     ("assumptions", "one", "assumptions"),
     ("assumptions", ["one", 2], "assumptions"),
     ("colour", "red", "colour"),
+    ("damping", "modal", "damping"),
+    ("actuators.0", 3, "actuators[0]"),
+    ("actuators.0.name", "", "actuators[0].name"),
+    ("actuators.0.kp_N_per_m", -1.0, "actuators[0].kp_N_per_m"),
+    ("actuators.0.kd_Ns_per_m", -1e-9, "actuators[0].kd_Ns_per_m"),
+    ("actuators.0.position", {"distance_m": "0.1"}, "actuators[0].position.distance_m"),
+    ("sensors.0", 3, "sensors[0]"),
+    ("sensors.1.position", {"node": 99}, "sensors[1].position.node"),
 ])
 def test_bad_documents_name_the_field(path: str, value: Any, field: str) -> None:
     err = refused(doc_with(path, value), field)
@@ -502,6 +512,7 @@ def test_a_document_that_is_not_an_object() -> None:
     ("sensors.0.note", "x"),
     ("materials.al.E_Pa", 7 * 10**10),
     ("segments.0.elements", 3.0),
+    ("damping", {"alpha_per_s": 1.0}),
 ])
 def test_boundary_documents_are_accepted(path: str, value: Any) -> None:
     desc = RigDescription.from_dict(doc_with(path, value))
@@ -704,3 +715,29 @@ def test_a_share_of_exactly_the_minimum_counts() -> None:
     rig = build_rig(RigDescription.from_dict(doc))
     assert [m.kind for m in rig.modes[:3]] == ["pitching", "tool_bending", "other"]
     assert rig.modes[0].base_energy_share == 1.0 and rig.modes[1].tool_energy_share == 1.0
+
+
+def test_two_pd_loops_equal_the_matrix_feedback_algebra() -> None:
+    # both actuators under filtered PD: f = u + K(s) y at the two actuators, y = G f, so
+    # y = (I - G K)^-1 G u with K = diag(k_s - K_P - K_D s / (tau s + 1)) (eqs. 5.5, 5.7)
+    doc = small_rig_doc()
+    doc["actuators"][1].update({"controller": "pd", "ks_N_per_m": 3e3, "kp_N_per_m": 1e4, "kd_Ns_per_m": 5.0})
+    desc = RigDescription.from_dict(doc)
+    bare = copy.deepcopy(doc)
+    for a in bare["actuators"]:
+        a.update({"ks_N_per_m": 0.0, "kp_N_per_m": 0.0, "kd_Ns_per_m": 0.0, "tau_D_s": 0.0})
+    P = build_rig(RigDescription.from_dict(bare)).model
+    rig = build_rig(desc)
+    assert rig.description is desc
+    for s in [5j, 300j, 2000j, 1e4j, -3.0 + 700j]:
+        g = direct_response(P, s)[:2]  # y_a, y_t (at actuators 1 and 2) per u, w
+        K = np.diag([a.ks_N_per_m - a.kp_N_per_m - a.kd_Ns_per_m * s / (a.tau_D_s * s + 1.0) for a in desc.actuators])
+        y = np.linalg.solve(np.eye(2) - g @ K, g)
+        np.testing.assert_allclose(direct_response(rig.model, s), np.vstack([y, s * y]), rtol=1e-9)
+
+
+def test_no_mode_meets_a_strict_criterion() -> None:
+    doc = cantilever(n_el=4, mode_criterion={"base_parts": ["tip"], "tool_parts": ["tip"], "min_energy_share": 0.999})
+    rig = build_rig(RigDescription.from_dict(doc))
+    assert rig.tool_mode_index is None and rig.tool_mode is None and rig.pitching_mode_index is None
+    assert {m.kind for m in rig.modes} == {"other"}
