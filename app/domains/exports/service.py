@@ -7,7 +7,9 @@ from typing import Any
 
 from sqlalchemy.orm import Session
 
+from app.db.session import release_connection
 from app.domains.exports.schemas import DiscretizeRead, DiscretizeRequest
+from app.domains.kit import isolate
 from app.domains.measurements.service import get_row as get_measurement_row
 from app.domains.measurements.service import to_frequency_data
 from app.domains.models.service import get_row as get_model_row
@@ -41,10 +43,11 @@ def discretize(session: Session, controller_id: int, body: DiscretizeRequest) ->
     ctrl = get_controller(session, controller_id)
     model_id = body.model_id if body.model_id is not None else ctrl.model_id
     model = load_state_space(session, model_id) if model_id is not None else None
-    report, dc = discretization_report(
+    release_connection(session)  # inputs loaded; the engine in a worker process in a heavy request
+    report, dc = isolate.run(lambda: discretization_report(
         ctrl.controller.model_dump(exclude_none=True), body.sample_time_s, body.method, body.prewarp_rad_s,
         model, body.cutting_output, body.cutting_input, body.delay_samples, body.prefix,
-    )
+    ), what="the discretisation", field="model_id")
     if report["closed_loop"] is not None:
         report["closed_loop"]["model_id"] = model_id
     return {"controller_id": controller_id, **report}, dc

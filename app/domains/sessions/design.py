@@ -13,8 +13,10 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from app.config import Settings
+from app.db.session import release_connection
 from app.domains import budget
 from app.domains.analyses.service import Subjects, cached_analysis
+from app.domains.kit import isolate
 from app.domains.models.service import store_model
 from app.domains.rigs.service import check_size, description_of
 from app.domains.rigs.service import get_row as get_rig_row
@@ -47,7 +49,9 @@ def store_design_model(session: Session, rig_id: int, body: DesignModelRequest, 
     row = get_rig_row(session, rig_id)
     desc = description_of(row)
     check_size(desc, settings)
-    rig = build_rig(desc)
+    budget.check_cost(settings, cost.rig_build(desc.n_states()), "rig_id", "use a rig with fewer elements")
+    release_connection(session)  # the rig is loaded; the build in a worker process in a heavy request
+    rig = isolate.run(lambda: build_rig(desc), what="the rig build", field="rig_id")
     sys = rig.with_kd(body.kd_Ns_per_m)
     name = body.name or f"{row.name} v{row.version} K_D={body.kd_Ns_per_m:.6g}"
     stored = store_model(
