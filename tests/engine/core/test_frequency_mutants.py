@@ -8,9 +8,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
 
+import app.engine.core.frequency as fr
 from app.engine.core.errors import InvalidParameterError, NonFiniteError
-from app.engine.core.frequency import frequency_grid, frequency_response, response
+from app.engine.core.frequency import (
+    FrequencyEvaluator,
+    balanced,
+    evaluator,
+    frequency_grid,
+    frequency_response,
+    response,
+)
 from app.engine.core.statespace import StateSpace
 
 W = np.array([1.0, 99.0, 100.0, 400.0])
@@ -47,10 +56,84 @@ def test_frequency_response_refuses_negative_and_non_finite_frequencies() -> Non
     with pytest.raises(InvalidParameterError, match="^omega_rad_s entries must be >= 0$") as exc:
         frequency_response(two_by_two(), [1.0, -2.0])
     assert exc.value.field == "omega_rad_s"
-    with pytest.raises(NonFiniteError, match="^omega_rad_s entries must be finite$"):
+    with pytest.raises(NonFiniteError, match="^omega_rad_s entries must be finite$") as exc:
         frequency_response(two_by_two(), [np.nan])
-    with pytest.raises(InvalidParameterError, match="^omega_rad_s must be a list of numbers$"):
+    assert exc.value.field == "omega_rad_s"
+    with pytest.raises(InvalidParameterError, match="^omega_rad_s must be a list of numbers$") as exc:
         frequency_response(two_by_two(), [[1.0, 2.0]])
+    assert exc.value.field == "omega_rad_s"
+
+
+def test_two_point_log_grid_ends_exactly_at_omega_max() -> None:
+    assert 10 ** np.log10(700.7) != 700.7  # so the end must be set, not computed
+    assert frequency_grid(1.0, 700.7, 2).tolist() == [1.0, 700.7]
+
+
+def many_modes() -> tuple[StateSpace, np.ndarray, np.ndarray, np.ndarray]:
+    """100 decoupled modes (200 states): G = sum_k r_k / (s^2 + 2 zeta_k w_k s + w_k^2)."""
+    wk = np.linspace(10.0, 1000.0, 100)
+    zk = np.full(100, 0.02)
+    rk = np.linspace(1.0, 2.0, 100)
+    A = np.zeros((200, 200))
+    B = np.zeros((200, 1))
+    C = np.zeros((1, 200))
+    for k in range(100):
+        A[2 * k, 2 * k + 1] = 1.0
+        A[2 * k + 1, 2 * k], A[2 * k + 1, 2 * k + 1] = -wk[k] ** 2, -2 * zk[k] * wk[k]
+        B[2 * k + 1, 0], C[0, 2 * k] = rk[k], 1.0
+    return StateSpace.from_arrays(A, B, C), wk, zk, rk
+
+
+def test_long_frequency_lists_are_evaluated_in_chunks_without_loss() -> None:
+    """200 states: the modal path works through 2e6 / 200 = 10^4 frequencies at a time, so
+    25,001 frequencies take three chunks, the last one short."""
+    sys, wk, zk, rk = many_modes()
+    ev = evaluator(sys, "modal")
+    w = np.linspace(0.0, 1200.0, 25_001)
+    got = ev.at(w)[0, 0]
+    s = 1j * w[:, None]
+    ref = np.sum(rk / (s**2 + 2 * zk * wk * s + wk**2), axis=1)
+    np.testing.assert_allclose(got, ref, rtol=1e-8)
+
+
+def near_defective() -> StateSpace:
+    # A = [[-1, 1], [0, -1 - 1e-9]]: cond(V) ~ 2e9, beyond the modal cut-off
+    return StateSpace.from_arrays([[-1.0, 1.0], [0.0, -1.0 - 1e-9]], [[0.0], [1.0]], [[1.0, 0.0]])
+
+
+def test_forced_modal_path_is_kept_even_when_ill_conditioned() -> None:
+    """method="modal" forces the modal form (no conditioning cut-off, no spot check)."""
+    ev = evaluator(near_defective(), "modal")
+    assert ev.method == "modal" and ev.poles is not None and ev.poles.size == 2
+    assert evaluator(near_defective()).method == "schur"
+    assert evaluator(near_defective(), "schur").method == "schur"
+    assert evaluator(two_by_two(), "modal").method == "modal"
+
+
+def test_spot_check_is_relative_to_a_small_response() -> None:
+    """A model in m/N has |G| ~ 1e-12: a modal form off by 1e-6 (relative) is still wrong."""
+    base = two_by_two()
+    sys = StateSpace.from_arrays(base.A, base.B * 1e-8, base.C * 1e-4, inputs=base.inputs, outputs=base.outputs)
+    lam, V = np.linalg.eig(sys.A)
+    right = np.linalg.solve(V, sys.B.astype(complex))
+    good = FrequencyEvaluator("modal", sys.D, poles=lam, left=sys.C @ V, right=right)
+    bad = FrequencyEvaluator("modal", sys.D, poles=lam, left=sys.C @ V * (1 + 1e-6), right=right)
+    assert fr._modal_is_accurate(sys, good)
+    assert not fr._modal_is_accurate(sys, bad)
+
+
+def test_balanced_model_keeps_names_and_units_and_does_not_permute() -> None:
+    # upper triangular (reducible): balancing with permutation would isolate the eigenvalues
+    # and not scale at all; the engine scales without permuting
+    A = np.array([[-1.0, 1e6, 0.0], [0.0, -2.0, 1e6], [0.0, 0.0, -3.0]])
+    sys = StateSpace.from_arrays(A, [[0.0], [0.0], [1.0]], [[1.0, 0.0, 0.0]], inputs=["f"], outputs=["d"],
+                                 units={"length": "mm", "force": "kN"})
+    bal = balanced(sys)
+    ref, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    assert not np.all(scale == 1.0)
+    np.testing.assert_allclose(bal.A, ref, rtol=1e-15)
+    assert bal.inputs == ("f",) and bal.outputs == ("d",)
+    assert bal.units == sys.units
 
 
 @pytest.mark.parametrize(("omega", "error", "message"), [
