@@ -18,6 +18,7 @@ from app.engine.core.errors import (
     UnstableModelError,
 )
 from app.engine.core.statespace import StateSpace
+from app.engine.stability.bmax import check_stable, omega_grid
 from app.engine.stability.milling import (
     MillingSetup,
     _track_pairs,
@@ -114,11 +115,25 @@ def test_track_pairs_follows_two_crossing_curves() -> None:
     b = t + 0.02 - 0.1j * t
     rng = np.random.default_rng(3)
     swap = rng.random(t.size) < 0.5
-    swap[0] = False
+    swap[0] = swap[-1] = False  # the first row is the reference; the last is far from it
     shuffled = np.where(swap[:, None], np.stack([b, a], 1), np.stack([a, b], 1))
     out = _track_pairs(shuffled)
     np.testing.assert_array_equal(out, np.stack([a, b], 1))
     np.testing.assert_array_equal(shuffled[swap][:, 0], b[swap])  # the input is not modified
+
+
+@pytest.mark.parametrize("points", [30, 12])
+def test_track_pairs_through_a_near_crossing_on_a_coarse_grid(points: int) -> None:
+    # real parts cross while the imaginary parts stay 0.04 apart: a step moves each curve by
+    # about its distance to the other near the crossing
+    t = np.linspace(0.0, 1.0, points)
+    a = t + 0.02j + 0.3j * t**2
+    b = 1.0 - t - 0.02j
+    rng = np.random.default_rng(points)
+    swap = rng.random(t.size) < 0.5
+    swap[0] = False
+    shuffled = np.where(swap[:, None], np.stack([b, a], 1), np.stack([a, b], 1))
+    np.testing.assert_array_equal(_track_pairs(shuffled), np.stack([a, b], 1))
 
 
 def expected_points(w: np.ndarray, mu: np.ndarray, setup: MillingSetup, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -178,6 +193,11 @@ def test_two_direction_lobes_with_cross_terms() -> None:
 
     assert check_lobes(d, setup, eigs) > 100
     assert d.b_lim_unit == ""
+    assert (d.envelope_speed_rpm[0], d.envelope_speed_rpm[-1]) == pytest.approx((3000.0, 30000.0), rel=1e-12)
+    assert len(d.envelope_speed_rpm) == 50
+    few = milling_lobes_frf(W, setup, g[:, 0, 0], g[:, 1, 1], gxy, gyx, spindle_speed_rpm=(3000.0, 30000.0),
+                            lobes=2)
+    assert [lobe.k for lobe in few.lobes] == [0, 1] and len(few.envelope_speed_rpm) == 500
 
 
 def test_model_lobes_take_the_channels_and_the_length_unit() -> None:
@@ -187,6 +207,13 @@ def test_model_lobes_take_the_channels_and_the_length_unit() -> None:
                       envelope_points=20)
     assert check_lobes(d, setup, lambda w: np.linalg.eigvals(alpha[None] @ g_closed(w))) > 100
     assert d.b_lim_unit == "mm"
+    assert (d.envelope_speed_rpm[0], d.envelope_speed_rpm[-1]) == pytest.approx((4000.0, 30000.0), rel=1e-12)
+    # the chatter frequencies are those of the b_max grid, four times finer (as turning_grid)
+    grid = omega_grid(check_stable(two_mode(), "x"), per_mode=241, per_decade=240)
+    used = np.unique(np.concatenate([lobe.chatter_frequency_rad_s for lobe in d.lobes]))
+    assert np.all(np.isin(used, grid)) and used.size > 100
+    few = milling_lobes(two_mode(), setup, ("x", "Fx"), ("y", "Fy"), spindle_speed_rpm=(4000.0, 30000.0), lobes=3)
+    assert [lobe.k for lobe in few.lobes] == [0, 1, 2] and len(few.envelope_speed_rpm) == 500
     dy = milling_lobes(two_mode(), setup, None, ("y", "Fy"), spindle_speed_rpm=(4000.0, 30000.0),
                        envelope_points=20)
     assert check_lobes(dy, setup, lambda w: (alpha[1, 1] * g_closed_one(w, "y"))[:, None]) > 50
@@ -210,7 +237,7 @@ def test_model_lobes_refusals() -> None:
     assert exc.value.field == "milling.x_channel"
     unstable = StateSpace.from_arrays([[0.0, 1.0], [-1e4, 5.0]], [[0.0], [1.0]], [[1.0, 0.0]],
                                       inputs=["F"], outputs=["x"])
-    with pytest.raises(UnstableModelError, match="a lobe diagram"):
+    with pytest.raises(UnstableModelError, match="^a lobe diagram needs a stable model; "):
         milling_lobes(unstable, setup, ("x", "F"))
 
 
@@ -228,6 +255,23 @@ def test_frf_grid_refusals(omega, error, message) -> None:  # noqa: ANN001
     assert exc.value.field == "milling.omega_rad_s"
 
 
+def test_slow_model_keeps_frequencies_below_one_rad_s() -> None:
+    """The same construction for a structure at 0.5 rad/s (time scaled): no frequency is dropped."""
+    wn, z, m = 0.5, 0.05, 2.0
+    sys = StateSpace.from_arrays([[0.0, 1.0], [-wn**2, -2 * z * wn]], [[0.0], [1.0 / m]], [[1.0, 0.0]],
+                                 inputs=["F"], outputs=["x"])
+    setup = MillingSetup(2, 3.0, 0.3, 1.0)
+    alpha = averaged_directional_matrix(setup)
+
+    def eigs(w: np.ndarray) -> np.ndarray:
+        return (alpha[0, 0] / (m * ((1j * w) ** 2 + 2 * z * wn * 1j * w + wn**2)))[:, None]
+
+    d = milling_lobes(sys, setup, ("x", "F"), spindle_speed_rpm=(0.5, 5.0), envelope_points=10)
+    assert check_lobes(d, setup, eigs) > 50
+    below = [w for lobe in d.lobes for w in lobe.chatter_frequency_rad_s if w < 1.0]
+    assert len(below) > 50
+
+
 def test_frf_refusals() -> None:
     setup = MillingSetup(2, 1.0, 0.3, 0.5)
     w = np.array([1.0, 2.0, 3.0])
@@ -240,6 +284,12 @@ def test_frf_refusals() -> None:
     with pytest.raises(NonFiniteError, match="^G_yx must be finite$") as exc:
         milling_lobes_frf(w, setup, np.ones(3), None, None, [1.0, np.inf, 1.0])
     assert exc.value.field == "milling.G_yx"
+    with pytest.raises(DimensionMismatchError, match=r"^G_xx has shape \(4,\); expected \(3,\) like omega$") as exc:
+        milling_lobes_frf(w, setup, np.ones(4))
+    assert exc.value.field == "milling.G_xx"
+    with pytest.raises(NonFiniteError, match="^G_xx must be finite$") as exc:
+        milling_lobes_frf(w, setup, [np.nan, 1.0, 1.0])
+    assert exc.value.field == "milling.G_xx"
     with pytest.raises(NonFiniteError, match="^G_yy must be finite$") as exc:
         milling_lobes_frf(w, setup, None, [1.0, np.nan, 1.0])
     assert exc.value.field == "milling.G_yy"
