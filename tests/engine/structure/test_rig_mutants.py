@@ -329,6 +329,7 @@ def test_full_document_round_trip_and_chain_properties() -> None:
     out = desc.to_dict()
     assert out["name"] == "r2" and out["description"] == "d" and out["assumptions"] == ["a", "b"]
     assert out["support"] == {"type": "springs", "k_translational_N_per_m": 1e7, "k_rotational_Nm_per_rad": 1e4}
+    assert desc.support.type == "springs"
     assert out["damping"] == {"type": "modal", "modes": [{"mode": 1, "zeta": 0.02}], "other_zeta": 0.01}
     assert desc.damping.type == "modal"
     assert RigDescription.from_dict(doc_with("damping", {"alpha_per_s": 1.0})).damping.type == "rayleigh"
@@ -486,6 +487,18 @@ DELETE = object()
     ("actuators.0.position", {"distance_m": "0.1"}, "actuators[0].position.distance_m"),
     ("sensors.0", 3, "sensors[0]"),
     ("sensors.1.position", {"node": 99}, "sensors[1].position.node"),
+    ("materials.al.E_Pa", 0.0, "materials.al.E_Pa"),
+    ("segments.0.section", {"I_m4": 1e-9}, "segments[0].section.area_m2"),
+    ("segments.0.section", {"area_m2": -1.0, "I_m4": 1e-9}, "segments[0].section.area_m2"),
+    ("segments.0.section", {"area_m2": 1e-4, "I_m4": 0.0}, "segments[0].section.I_m4"),
+    ("segments.0.section", {"b_m": 0.0, "h_m": 0.01, "bending_side": "b"}, "segments[0].section.b_m"),
+    ("segments.0.section", {"b_m": 0.01, "h_m": -0.01, "bending_side": "b"}, "segments[0].section.h_m"),
+    ("segments.0.section", {"b_m": 0.01, "h_m": 0.01, "bending_side": "b", "t": 1}, "segments[0].section.t"),
+    ("segments.0.colour", "red", "segments[0].colour"),
+    ("segments.1.length_m", 0.0, "segments[1].length_m"),
+    ("segments.0.symbol", "", "segments[0].symbol"),
+    ("support", {"type": "springs", "k_translational_N_per_m": 1.0, "k_rotational_Nm_per_rad": 0.0},
+     "support.k_rotational_Nm_per_rad"),
 ])
 def test_bad_documents_name_the_field(path: str, value: Any, field: str) -> None:
     err = refused(doc_with(path, value), field)
@@ -535,6 +548,8 @@ def test_messages_say_what_is_wrong() -> None:
     assert "exactly one of node or distance_m" in str(refused(doc_with("actuators.0.position", {}),
                                                               "actuators[0].position"))
     assert "SI units" in str(refused(doc_with("units", {"length": "mm"}), "units"))
+    assert "is outside the structure (0 to 0.28 m)" in str(
+        refused(doc_with("actuators.0.position", {"distance_m": -0.01}), "actuators[0].position.distance_m"))
 
 
 def test_list_field_with_more_than_one_required() -> None:
