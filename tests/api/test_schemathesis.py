@@ -31,6 +31,14 @@ set aside):
   the schema (page-size maxima, required keys of plants and policies, non-empty matrices,
   NUL-free text), so the other operations keep the strict check. 413 is the compute budget
   (``HILSTAB_MAX_REQUEST_*``) refusing a schema-valid but too large request.
+* ``use_after_free`` is off for reading tokens and jobs: their DELETE revokes a token (kept,
+  with ``revoked_at``, for the audit) or cancels a job (kept, status ``cancelled``), and
+  ``ensure_resource_availability`` for job samples (only robust_bmax jobs have them; the link
+  schemathesis infers from ``POST /jobs`` assumes every job does).
+* ``not_a_server_error`` accepts 503: the documented answer (with ``Retry-After``, which
+  ``response_headers_conformance`` checks) when the heavy-analysis slots are full or a request
+  runs past ``HILSTAB_MAX_REQUEST_SECONDS`` (20 s here; a timed-out computation keeps its
+  slot until it ends, so a few slow fuzzed syntheses can fill the slots). A 500 still fails.
 * ``allow-x00 = false``: no NUL characters are generated. Text and names say
   ``pattern: ^[^\\u0000]*$`` (and are refused with 422 naming the field), but free JSON
   (session states, metadata, policies) refuses NUL at any depth, which would need a recursive
@@ -57,6 +65,7 @@ DOCUMENT = REPO / "openapi" / "openapi.json"
 pytestmark = pytest.mark.timeout(900)
 
 #: Operations whose schema-valid bodies may still be refused (module docstring): operation id -> why.
+#: The list is what a run without it found (ST202 on each of these, on no other operation).
 DATA_DEPENDENT: dict[str, str] = {
     "models_create": "A n x n, B n x m, C p x n, D p x m and the name lists must agree; finite entries",
     "measurements_create": "the file's content (CSV, UFF, .mat) and the JSON fields in form strings",
@@ -64,8 +73,6 @@ DATA_DEPENDENT: dict[str, str] = {
     "synthesis_synthesize_model": "roles and weights name the model's channels",
     "rigs_create": "segments or a preset; materials, sections and positions refer to each other",
     "rigs_calibrate": "targets or measurement_id, not both; parameter paths name the rig's numbers",
-    "rigs_build": "the stored rig may exceed the size budget",
-    "sessions_post_design_model": "K_D within the rig's actuator range",
     "sessions_post_design_sweep": "kd_min < kd_max",
     "stability_rig_pd_optimum": "kd_min < kd_max",
     "stability_rig_root_locus": "kd_min < kd_max",
@@ -79,8 +86,6 @@ DATA_DEPENDENT: dict[str, str] = {
     "exports_discretize_controller": "prewarp_rad_s only with method prewarp; channels of the plant",
     "approvals_create_approval": "each check's kind and limits; the ids a check needs",
     "jobs_submit": "params depend on the kind (docs/jobs.md)",
-    "sessions_create_session": "the state's page decides which ids it must hold",
-    "sessions_put_session": "the state's page decides which ids it must hold",
 }
 
 
@@ -101,6 +106,8 @@ def write_config(path: Path, base_url: str, world: dict[str, Any], max_examples:
         "enabled = true",
         # off, and why: the module docstring
         "negative_data_rejection.enabled = false",
+        # 503 + Retry-After is the declared answer of a full heavy budget or the time limit (module docstring)
+        'not_a_server_error.expected-statuses = ["2xx", "3xx", "4xx", 503]',
         # the server answers every request within HILSTAB_MAX_REQUEST_SECONDS (20 s here: a 503
         # with Retry-After past it); the margin is for a loaded machine
         "max_response_time = 35",
@@ -125,6 +132,11 @@ def write_config(path: Path, base_url: str, world: dict[str, Any], max_examples:
     # schemathesis infers from POST /jobs' Location header assumes every job has them
     lines += ["[[operations]]", 'include-operation-id = "jobs_job_samples"',
               "[operations.checks.ensure_resource_availability]", "enabled = false"]
+    # DELETE /tokens/{id} revokes (the token stays listed, with revoked_at, for the audit) and DELETE
+    # /jobs/{id} cancels (the job stays, status cancelled): neither promises a 404 afterwards
+    for op in ("tokens_get_token", "jobs_get_job", "jobs_job_events", "jobs_job_samples"):
+        lines += ["[[operations]]", f'include-operation-id = "{op}"', "[operations.checks.use_after_free]",
+                  "enabled = false"]
     for op in DATA_DEPENDENT:
         lines += ["[[operations]]", f'include-operation-id = "{op}"',
                   '[operations.checks.positive_data_acceptance]',
@@ -159,6 +171,7 @@ def run_schemathesis(tmp_path: Path, database_url: str, max_examples: int) -> di
     reports = sorted(report_dir.glob("*.json"))
     assert reports, proc.stdout[-4000:] + proc.stderr[-2000:]
     report: dict[str, Any] = json.loads(reports[-1].read_text(encoding="utf-8"))
+    (tmp_path / "st-output.txt").write_text(proc.stdout + proc.stderr, encoding="utf-8")  # for a post-mortem
     report["_stdout"] = proc.stdout
     report["_seconds"] = {"world": t1 - t0, "schemathesis": t2 - t1}
     report["_server_log"] = (tmp_path / "server.log").read_text(errors="replace")[-4000:]
