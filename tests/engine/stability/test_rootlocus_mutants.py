@@ -330,3 +330,57 @@ def test_visible_branches_and_json() -> None:
                       mode_names=("a", "a", "b", "b"))
     assert [br["mode"] for br in named.to_dict()["branches"]] == ["a", "a", "b", "b"]
     assert named.to_dict()["radius_rad_s"] is None and len(named.to_dict()["open_loop_poles"]) == 4
+
+
+def test_radius_is_inclusive() -> None:
+    """A branch or pole exactly at the radius is not beyond it (|-5| = 5 exactly)."""
+    poles = np.array([[-5.0 + 0j, -9.0 + 0j], [-5.0 + 0j, -8.0 + 0j]])
+    L = RootLocus(np.array([0.0, 1.0]), poles, np.array([-5.0 + 0j, -9.0 + 0j]), np.array([-5.0 + 0j]),
+                  (None, None), "k", 0.0, 0, 0, 0, radius_rad_s=5.0)
+    assert L.visible_branches() == [0]
+    d = L.to_dict()
+    assert d["open_loop_poles"] == [{"real": -5.0, "imag": 0.0}] and d["zeros"] == [{"real": -5.0, "imag": 0.0}]
+
+
+def test_affine_locus_fields() -> None:
+    A0 = np.array([[0.0, 1.0], [-3.0, -4.0]])
+    A1 = np.outer([0.0, 1.0], [-1.0, 0.0])
+    L = affine_root_locus(A0, A1, np.linspace(0.0, 0.5, 40), radius_rad_s=9.0)
+    assert L.direct_check_gains == 25  # the default sample
+    assert L.labels == (None, None) and L.radius_rad_s == 9.0 and L.fallback_gains == 0
+    assert isinstance(L.direct_check_max_rel_error, float) and L.direct_check_max_rel_error <= 1e-9
+    assert isinstance(L.direct_check_tolerance_ratio, float) and 0.0 <= L.direct_check_tolerance_ratio <= 1.0
+
+
+def test_dense_locus_fields_and_first_gain() -> None:
+    A0 = np.diag([-1.0, -2.0, -3.0])
+    A1 = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -0.5]])
+    gains = np.linspace(1.0, 3.0, 5)  # not starting at 0: the first row is A0 + K_0 A1
+    L = affine_root_locus(A0, A1, gains, gain_name="kd")
+    assert same_set_error(L.poles[0], np.linalg.eigvals(A0 + 1.0 * A1)) < 1e-12
+    assert L.gain_name == "kd" and L.labels == (None,) * 3
+    assert L.direct_check_max_rel_error == 0.0 and L.direct_check_tolerance_ratio == 0.0
+    assert L.to_dict()["branches"][0]["label"] is None
+
+
+def test_labelling_gain_tolerance_is_relative_above_one() -> None:
+    A, B, C, _ = scipy.signal.tf2ss([1.0], np.poly([-1.0, -5.0]))
+    sys = StateSpace.from_arrays(A, B, C, inputs=["u"], outputs=["y"])
+    L = model_root_locus(sys, "u", "y", 0.0, 1000.0, 3, check_gains=None)
+    row = L.poles[-1]
+    # 1e-12 of the gain above 1, 1e-12 absolute below
+    assert label_branches(L, 1000.0 + 5e-10, {"p": row[0]}).labels.count("p") == 1
+    with pytest.raises(InvalidParameterError):
+        label_branches(L, 1.5e-12, {"p": L.poles[0][0]})
+    assert label_branches(L, 0.5e-12, {"p": L.poles[0][0]}).labels.count("p") == 1
+
+
+def test_labelled_pole_tolerance_is_relative_above_one() -> None:
+    A, B, C, _ = scipy.signal.tf2ss([1.0], np.poly([-1.0, -5.0]))
+    sys = StateSpace.from_arrays(A, B, C, inputs=["u"], outputs=["y"])
+    L = model_root_locus(sys, "u", "y", 0.0, 1.0, 3, check_gains=None)
+    # 1e-6 of |p| for |p| > 1: -5 + 4e-6 is on the branch through -5
+    assert label_branches(L, 0.0, {"fast": -5.0 + 4e-6}).labels.count("fast") == 1
+    # 1e-6 absolute for |p| <= 1: -1 + 1.5e-6 is not on the branch through -1
+    with pytest.raises(NotConvergedError):
+        label_branches(L, 0.0, {"slow": -1.0 + 1.5e-6})
