@@ -384,3 +384,13 @@ def test_labelled_pole_tolerance_is_relative_above_one() -> None:
     # 1e-6 absolute for |p| <= 1: -1 + 1.5e-6 is not on the branch through -1
     with pytest.raises(NotConvergedError):
         label_branches(L, 0.0, {"slow": -1.0 + 1.5e-6})
+
+
+def test_rank_one_factor_of_large_entries() -> None:
+    """A rig's A1 has entries of order 1e8 (K_D through the actuator): still rank one, to the
+    rounding level relative to its size."""
+    rng = np.random.default_rng(5)
+    M = np.outer(rng.normal(size=6) * 1e5, rng.normal(size=6) * 1e4)
+    fac = rank_one_factor(M)
+    assert fac is not None
+    np.testing.assert_allclose(np.outer(*fac), M, rtol=0, atol=1e-13 * np.abs(M).max())
