@@ -394,3 +394,40 @@ def test_rank_one_factor_of_large_entries() -> None:
     fac = rank_one_factor(M)
     assert fac is not None
     np.testing.assert_allclose(np.outer(*fac), M, rtol=0, atol=1e-13 * np.abs(M).max())
+
+
+def test_tiny_gain_ranges() -> None:
+    """The narrowness test is relative (1e-12 of the larger bound) down to gains of 1e-150."""
+    L = model_root_locus(two_mode_sys(), "u", "y", 0.0, 1e-13, 3, check_gains=1)
+    np.testing.assert_allclose(L.poles[-1], L.poles[0], rtol=1e-12)  # a tiny gain moves nothing
+    with pytest.raises(InvalidParameterError, match="too narrow") as exc:
+        model_root_locus(two_mode_sys(), "u", "y", 0.0, 1e-200, 3)
+    assert exc.value.field == "gain_max"
+
+
+def brute_force_perm(d2: np.ndarray) -> np.ndarray:
+    """The assignment of roots to branches with the smallest total distance, over all perms."""
+    import itertools
+
+    n = d2.shape[0]
+    best = min(itertools.permutations(range(n)), key=lambda p: sum(np.sqrt(d2[p[j], j]) for j in range(n)))
+    return np.array(best)
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_match_perm_is_the_optimal_assignment_of_the_ambiguous_branches(case: int) -> None:
+    from app.engine.stability.rootlocus import _match_perm
+
+    rng = np.random.default_rng(case)
+    pred = rng.normal(size=5) + 1j * rng.normal(size=5)
+    roots = pred.copy()
+    # two or three roots land next to another branch's prediction (rows: roots, cols: predictions)
+    if case % 2:
+        roots[[1, 3]] = pred[[3, 1]] + 0.01
+    else:
+        roots[[0, 2, 4]] = pred[[2, 4, 0]] + 0.01j
+    roots += 1e-3 * rng.normal(size=5)
+    d2 = np.abs(roots[:, None] - pred[None, :]) ** 2
+    perm = _match_perm(d2)
+    np.testing.assert_array_equal(perm, brute_force_perm(d2))
+    np.testing.assert_allclose(roots[perm], pred, atol=0.05)
