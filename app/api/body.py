@@ -44,17 +44,18 @@ def _parse_int(text: str) -> int:
     return int(text)
 
 
-#: Number hooks written in Python: the C scanner calls them through the interpreter, which
-#: hands the GIL to the event loop every switch interval (5 ms). ``json.loads`` alone is one
-#: C call that holds the GIL from start to end, in whatever thread it runs (measured: a
-#: 32 MB matrix body stalled the other thread 420 ms with it, 27 ms with these hooks, at
-#: 1.5x the parse time).
-_YIELDING_DECODER = json.JSONDecoder(parse_float=_parse_float, parse_int=_parse_int)
-
-
 def parse_json_yielding(body: bytes) -> Any:
-    """``json.loads(body)`` (same encodings, values and errors), letting other threads run meanwhile."""
-    return _YIELDING_DECODER.decode(body.decode(json.detect_encoding(body), "surrogatepass"))
+    """``json.loads(body)`` (same encodings, values and errors), letting other threads run meanwhile.
+
+    The number hooks are written in Python: the C scanner calls them through the interpreter,
+    which hands the GIL to the event loop every switch interval (5 ms). ``json.loads`` alone is
+    one C call that holds the GIL from start to end, in whatever thread it runs (measured: a
+    32 MB matrix body stalled the other thread 420 ms with it, 27 ms with the hooks, at 1.5x
+    the parse time; an all-integer body parses about 2.5x slower). One decoder per call: a
+    scanner's key memo is not shared between threads that interleave.
+    """
+    decoder = json.JSONDecoder(parse_float=_parse_float, parse_int=_parse_int)
+    return decoder.decode(body.decode(json.detect_encoding(body), "surrogatepass"))
 
 
 async def read_json(request: Request) -> Any:
