@@ -144,7 +144,9 @@ class ModesRead(ResponseModel):
 
 
 class CalibrateRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "targets": {"natural_frequencies_rad_s": [300.0]},
+        "parameters": [{"path": "materials.steel.E_Pa", "lower": 1.5e11, "upper": 2.5e11}], "max_evaluations": 50}]})
 
     targets: JSONObject | None = Field(
         default=None,
