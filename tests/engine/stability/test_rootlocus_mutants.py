@@ -191,6 +191,9 @@ def test_no_op_loop_keeps_the_open_loop_poles() -> None:
         np.testing.assert_allclose(row, lam)
     assert L.zeros.size == 0 and L.gain_name == "k" and L.radius_rad_s == 7.0
     assert (L.direct_check_gains, L.inserted_gains, L.fallback_gains) == (0, 0, 0)
+    np.testing.assert_array_equal(L.gains, [0.0, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(np.sort_complex(L.open_loop_poles), np.sort_complex(lam))
+    assert L.direct_check_max_rel_error == 0.0 and L.direct_check_tolerance_ratio == 0.0
     assert L.labels == (None, None)
 
 
@@ -221,6 +224,9 @@ def test_a_gain_too_large_for_the_model_is_refused() -> None:
                        f"order {text}: the gain is too large for this model$") as exc:
         model_root_locus(sys, "u", "y", 0.0, 1e200, 5)
     assert exc.value.field == "gain_max"
+    # the largest loop gain may be at the first gain of the range
+    with pytest.raises(InvalidParameterError, match="the gain is too large for this model"):
+        model_root_locus(sys, "u", "y", -1e200, 0.0, 2)
     # with a feedthrough d the loop gain k / (1 + k d) stays below 1 / d: no refusal
     assert model_root_locus(two_mode_sys(0.02), "u", "y", 0.0, 1e200, 3, check_gains=1).gains[-1] == 1e200
 
