@@ -66,6 +66,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import gc
 import os
 import pickle
 import resource
@@ -319,6 +320,9 @@ def _child(fn: Callable[[], Any], write_fd: int, limits: Limits) -> None:
 
 def _prepare_child(limits: Limits, keep_fd: int) -> None:
     """Signals, parent death, sockets, database, BLAS and the memory limit of the child."""
+    # the inherited objects go to the permanent generation: the child's collections would
+    # otherwise write to every object's header and copy the server's whole heap (copy-on-write)
+    gc.freeze()
     parent = os.getppid()
     signal.set_wakeup_fd(-1)
     for sig in (signal.SIGINT, signal.SIGTERM):
