@@ -23,6 +23,10 @@ true (nice 0)      22.0, 19.7 ms   157, 176 ms      307, 326    202 MB (547-548 
 false              28.5, 28.8 ms   230, 241 ms      267, 267    230-233 MB
 =================  ==============  ===============  ==========  ==========================
 
+At load average 7 (same command, ``--repeat 1``): isolated p50 12.6 ms, p99 102 ms, 499 reads,
+7 identifications done; in the server's threads p50 17.4 ms, p99 218 ms, 363 reads, 12 done
+(the workers' lower priority gives other processes on the machine their CPU first too).
+
 On a machine that busy the p99 is the scheduler's (every runnable process waits for one of
 two cores), not the GIL's; the worker processes' lower priority is what halves p50 there.
 The idle p99 was 10-30 ms.
