@@ -211,11 +211,11 @@ def check_report(report: dict[str, Any], min_reached: int) -> None:
 
 def test_schemathesis_sqlite(tmp_path: Path) -> None:
     report = run_schemathesis(tmp_path, f"sqlite:///{tmp_path / 'hilstab.sqlite3'}", max_examples=15)
-    check_report(report, min_reached=50)
+    check_report(report, min_reached=58)
 
 
 @pytest.mark.parametrize("database_url", ["postgresql"], indirect=True)
 def test_schemathesis_postgresql(tmp_path: Path, database_url: str) -> None:
     # the fixture's schema is migrated and truncated: the server's AUTO_UPGRADE finds it at head
     report = run_schemathesis(tmp_path, database_url, max_examples=5)
-    check_report(report, min_reached=45)
+    check_report(report, min_reached=55)
