@@ -696,8 +696,11 @@ def test_pd_spring_energy_counts_with_the_base() -> None:
 
 
 def test_a_path_must_start_with_a_name() -> None:
+    # "]" cannot be part of a name: a path starting with it is malformed (a leading "." is
+    # the only separator allowed before the first name)
     desc = RigDescription.from_dict(small_rig_doc())
-    for path in ["#materials.steel.E_Pa", "?segments[0].length_m"]:
+    assert get_parameter(desc, ".materials.steel.E_Pa") == 2.1e11
+    for path in ["]materials.steel.E_Pa", "]segments[0].length_m"]:
         with pytest.raises(InvalidParameterError) as err:
             get_parameter(desc, path)
         assert err.value.field == path
