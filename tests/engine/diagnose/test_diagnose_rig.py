@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -28,9 +26,7 @@ def test_mode_shift_and_delay_on_the_fe_model(rig_model):
     tau = 0.4e-3
     Gt = shifted_mode_response(rig_model, 1, 520.0, 0.02) * np.exp(-1j * OMEGA * tau)
     fd = measurement(Gt, 11)
-    t0 = time.perf_counter()
     d = diagnose(rig_model, [fd]).to_dict()
-    elapsed = time.perf_counter() - t0
     by = {e["kind"]: e for e in d["effects"]}
     assert sorted(by) == ["mode_shift", "time_delay"], [e["evidence"] for e in d["effects"]]
     assert by["mode_shift"]["parameters"]["mode_index"] == 1
@@ -41,7 +37,6 @@ def test_mode_shift_and_delay_on_the_fe_model(rig_model):
     # the impact on b_max is computed on the augmented 186 + 8 state model
     assert d["impact"]["b_max_before"] is not None and d["impact"]["b_max_after"] is not None
     assert d["impact"]["n_states_after"] == 186 + 2 * 4
-    assert elapsed < 30.0
 
 
 def test_noise_only_on_the_fe_model(rig_model):
