@@ -64,10 +64,13 @@ def test_zero_channels_and_static_loops() -> None:
     assert hinf_norm(LoopChannel(L.A, L.B, 0 * L.C, L.D)) == (0.0, 0.0)
     assert hinf_norm(LoopChannel(L.A, np.zeros((2, 0)), np.zeros((0, 2)), np.zeros((0, 0)))) == (0.0, 0.0)
     # no states: the norm of D (B and C empty are scaled as 1)
-    D = np.array([[3.0, 4.0]])
-    static = LoopChannel(np.zeros((0, 0)), np.ones((0, 2)), np.ones((1, 0)), D)
+    D = np.diag([3.0, 4.0])  # 2-norm 4 (Frobenius 5)
+    static = LoopChannel(np.zeros((0, 0)), np.ones((0, 2)), np.ones((2, 0)), D)
     assert hinf_norm(static) == (0.0, 0.0)  # an empty B has no largest entry: zero gain from the states
-    np.testing.assert_allclose(sigma_max(static, [0.0, 1.0, 1e9]), [5.0, 5.0, 5.0], rtol=1e-15)
+    np.testing.assert_allclose(sigma_max(static, [0.0, 1.0, 1e9]), [4.0, 4.0, 4.0], rtol=1e-15)
+    # an empty B or C on a model with states: zero H2 norm
+    assert h2_norm(LoopChannel(L.A, np.zeros((2, 0)), L.C, np.zeros((1, 0)))) == 0.0
+    assert h2_norm(LoopChannel(L.A, L.B, np.zeros((0, 2)), np.zeros((0, 1)))) == 0.0
     assert h2_norm(LoopChannel(np.zeros((0, 0)), np.ones((0, 1)), np.ones((1, 0)), np.zeros((1, 1)))) == 0.0
 
 
@@ -288,3 +291,98 @@ def test_pole_regions() -> None:
     assert pole_regions_hold(p, z + 1e-5, None, None, rtol=1e-4) == []
     assert pole_regions_hold(p, None, 1.001, None, rtol=1e-2) == []
     assert pole_regions_hold(p, None, None, 10.0, rtol=1e-2) == []
+
+
+def test_a_mimo_feedthrough_norm_is_its_largest_singular_value() -> None:
+    # a small dynamic part and D = diag(3, 4): the norm is 4, attained at infinity
+    L = LoopChannel(np.diag([-1.0, -2.0]), -1e-3 * np.eye(2), np.eye(2), np.diag([3.0, 4.0]))
+    g, w = hinf_norm(L)
+    assert w == np.inf and g == pytest.approx(4.0, rel=1e-9)
+
+
+def test_a_peak_at_dc_of_a_heavily_damped_pair() -> None:
+    # zeta = 0.9: no resonance, |G| falls from 1 at omega = 0 (only complex poles)
+    g, w = hinf_norm(lag2(10.0, 0.9))
+    assert g == pytest.approx(1.0, rel=1e-12) and w == 0.0
+
+
+def test_only_b_or_only_c_far_from_one_is_scaled_too() -> None:
+    # B's largest entry exactly 1, C 1e200: without scaling gamma^2 overflows
+    wn, zeta = 30.0, 0.05
+    L = lag2(wn, zeta, gain=1 / wn**2)
+    assert np.max(np.abs(L.B)) == 1.0
+    big = LoopChannel(L.A, L.B, 1e200 * L.C, L.D)
+    peak = 1 / (wn**2 * 2 * zeta * np.sqrt(1 - zeta**2))
+    np.testing.assert_allclose(hinf_norm(big)[0], 1e200 * peak, rtol=2e-8)
+
+
+def two_resonances() -> LoopChannel:
+    A = np.zeros((4, 4))
+    A[:2, :2] = [[0.0, 1.0], [-100.0**2, -2 * 0.02 * 100.0]]
+    A[2:, 2:] = [[0.0, 1.0], [-400.0**2, -2 * 0.01 * 400.0]]
+    B = np.array([[0.0, 0.0], [1e4, 0.0], [0.0, 0.0], [0.0, 2e5]])
+    C = np.array([[1.0, 0.0, 1.0, 0.0], [0.5, 0.0, -1.0, 0.0]])
+    return LoopChannel(A, B, C, np.zeros((2, 2)))
+
+
+@pytest.mark.parametrize("confirm", [True, False])
+def test_two_resonances_against_slycot(confirm: bool) -> None:
+    import control
+
+    L = two_resonances()
+    ref = control.norm(control.ss(L.A, L.B, L.C, L.D), p="inf")
+    g, w = hinf_norm(L, confirm=confirm)
+    np.testing.assert_allclose(g, ref, rtol=1e-7)
+    np.testing.assert_allclose(vm._sigma_direct(L, np.array([w]))[0], g, rtol=1e-8)
+
+
+def test_the_grid_lower_bound_is_taken_when_the_level_set_misses(monkeypatch: pytest.MonkeyPatch) -> None:
+    # no crossings ever, and a grid that reports 1.5 x the true peak at 99 rad/s: the norm
+    # restarts from the grid's value and frequency, which then passes the second check
+    L = lag2(100.0, 0.01, gain=1e-4)  # B and C with largest entries 1: no rescaling
+    true = 1e-4 / (2 * 0.01 * np.sqrt(1 - 0.01**2))
+    monkeypatch.setattr(vm, "_hamiltonian_imag_freqs", lambda L, g: np.zeros(0))
+    monkeypatch.setattr(vm, "_grid_peak", lambda L, lam: (1.5 * true, 99.0))
+    g, w = hinf_norm(L)
+    assert g == pytest.approx(1.5 * true, rel=1e-12) and w == 99.0
+
+
+def test_the_grid_samples_slow_resonances_below_1_rad_s() -> None:
+    wn, zeta = 0.5, 1e-3
+    peak, w = vm._grid_peak(lag2(wn, zeta), eigvals(lag2(wn, zeta).A))
+    np.testing.assert_allclose(peak, 1 / (2 * zeta * np.sqrt(1 - zeta**2)), rtol=1e-6)
+
+
+@pytest.mark.parametrize("factor, refused", [(1.02, True), (0.98, False)])
+def test_the_lyapunov_residual_bound_is_1e_10_of_its_scale(monkeypatch: pytest.MonkeyPatch, factor: float,
+                                                            refused: bool) -> None:
+    # W + c I leaves the residual c (A + A^T); the documented bound is 1e-10 (2 ||A||_1 ||W||_1
+    # + ||Q||_1). A symmetric and already balanced, B and C with largest entries 1: h2_norm
+    # works on these matrices as they are
+    import scipy.linalg
+
+    A = np.array([[-2.0, 1.0], [1.0, -3.0]])
+    L = LoopChannel(A, np.array([[1.0], [0.5]]), np.array([[1.0, -0.7]]), np.zeros((1, 1)))
+    real = scipy.linalg.solve_continuous_lyapunov
+
+    def off(Ai: np.ndarray, Qneg: np.ndarray) -> np.ndarray:
+        W = real(Ai, Qneg)
+        ref = 2 * np.linalg.norm(Ai, 1) * np.linalg.norm(W, 1) + np.linalg.norm(Qneg, 1)
+        c = factor * 1e-10 * ref / np.linalg.norm(Ai + Ai.T, 1)
+        return W + c * np.eye(2)
+
+    monkeypatch.setattr(scipy.linalg, "solve_continuous_lyapunov", off)
+    if refused:
+        with pytest.raises(NotConvergedError):
+            h2_norm(L)
+    else:
+        W = real(A, -L.B @ L.B.T)
+        np.testing.assert_allclose(h2_norm(L), np.sqrt((L.C @ W @ L.C.T).item()), rtol=1e-8)
+
+
+def test_damping_of_slow_poles_is_relative_to_their_modulus() -> None:
+    p = np.array([-0.1 + 0.5j, -0.1 - 0.5j])
+    z = 0.1 / abs(p[0])
+    bad = pole_regions_hold(p, 0.5, None, None)
+    assert bad == [f"min_damping: smallest damping ratio {z:.6g} < 0.5"]
+    assert pole_regions_hold(p, z * (1 - 1e-3), None, None) == []
