@@ -15,7 +15,10 @@ from app.engine.core.errors import InvalidParameterError, NonFiniteError, NotCon
 from app.engine.core.statespace import StateSpace
 from app.engine.stability.rootlocus import (
     MAX_GAINS,
+    RankOneLoop,
     RootLocus,
+    _gain_grid,
+    _Tracker,
     affine_root_locus,
     label_branches,
     model_root_locus,
@@ -112,6 +115,14 @@ def test_repeated_open_loop_pole_stays_at_every_gain() -> None:
     fixed = np.abs(L.poles + 1.0).min(axis=1)
     assert np.all(fixed < 1e-12)  # one pole sits at -1 throughout
     assert_continuous(L)
+    assert L.fallback_gains == 0  # continued by the secular equation, not by dense eig
+    # g(s) = (1 * 1 + 2 * 0.5) / (s + 1) + 1 / (s + 4): one active copy of -1 with residue 2
+    loop = RankOneLoop.build(A, b, c)
+    order = np.argsort(loop.lam.real)
+    np.testing.assert_allclose(loop.lam[order], [-4.0, -1.0], atol=1e-14)
+    np.testing.assert_allclose(loop.r[order], [1.0, 2.0], rtol=1e-12)
+    np.testing.assert_allclose(loop.fixed, [-1.0], atol=1e-14)
+    assert loop.n == 3
 
 
 def test_break_away_and_break_in_are_refined_and_tracked() -> None:
@@ -356,6 +367,10 @@ def test_affine_locus_fields() -> None:
     assert L.labels == (None, None) and L.radius_rad_s == 9.0 and L.fallback_gains == 0
     assert isinstance(L.direct_check_max_rel_error, float) and L.direct_check_max_rel_error <= 1e-9
     assert isinstance(L.direct_check_tolerance_ratio, float) and 0.0 <= L.direct_check_tolerance_ratio <= 1.0
+    # well separated poles: the tolerance is DIRECT_CHECK_RTOL, so the ratio is the error over 1e-9
+    assert L.direct_check_max_rel_error > 0.0
+    assert L.direct_check_tolerance_ratio == pytest.approx(L.direct_check_max_rel_error / 1e-9, rel=1e-12)
+    assert L.inserted_gains == 0
 
 
 def test_dense_locus_fields_and_first_gain() -> None:
@@ -437,3 +452,31 @@ def test_match_perm_is_the_optimal_assignment_of_the_ambiguous_branches(case: in
     perm = _match_perm(d2)
     np.testing.assert_array_equal(perm, brute_force_perm(d2))
     np.testing.assert_allclose(roots[perm], pred, atol=0.05)
+
+
+def test_gain_grid_size_bounds() -> None:
+    np.testing.assert_array_equal(_gain_grid(0.0, 1.0, 2), [0.0, 1.0])
+    assert _gain_grid(0.0, 1.0, MAX_GAINS // 2).size == MAX_GAINS // 2
+
+
+@pytest.mark.parametrize("kappa", [0.0, 0.7, -2.5])
+def test_tangent_is_the_derivative_of_the_closed_loop_poles(kappa: float) -> None:
+    """ds/dkappa against central differences of eig(A0 + kappa b c^T)."""
+    sys = two_mode_sys()
+    b, c = sys.B[:, 0], sys.C[0]
+    loop = RankOneLoop.build(sys.A, b, c)
+    tr = _Tracker(loop, lambda k: k, None)
+    s = np.linalg.eigvals(sys.A + kappa * np.outer(b, c)).astype(complex)
+    t = tr.tangent(s, kappa)
+    h = 1e-6
+    up = np.linalg.eigvals(sys.A + (kappa + h) * np.outer(b, c))
+    dn = np.linalg.eigvals(sys.A + (kappa - h) * np.outer(b, c))
+    for j, sj in enumerate(s):
+        fd = (up[np.argmin(np.abs(up - sj))] - dn[np.argmin(np.abs(dn - sj))]) / (2 * h)
+        assert abs(t[j] - fd) <= 1e-5 * max(abs(fd), 1.0), (j, t[j], fd)
+
+
+def test_simple_loci_need_no_fallback() -> None:
+    for d in (0.0, 0.02):
+        L = model_root_locus(two_mode_sys(d), "u", "y", 0.0, 40.0, 40, check_gains=5)
+        assert L.fallback_gains == 0
