@@ -170,12 +170,16 @@ def test_affine_locus_zeros_from_the_factor_or_the_given_channel() -> None:
 def test_rank_two_update_falls_back_to_dense_eig_per_gain() -> None:
     A0 = np.diag([-1.0, -2.0, -3.0])
     A1 = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -0.5]])
-    gains = np.linspace(0.0, 3.0, 7)
+    gains = np.linspace(0.0, 3.0, 61)
     L = affine_root_locus(A0, A1, gains, radius_rad_s=50.0)
     np.testing.assert_array_equal(L.gains, gains)
     for k, row in zip(gains, L.poles, strict=True):
         assert same_set_error(row, np.linalg.eigvals(A0 + k * A1)) < 1e-12
     assert_continuous(L)
+    # past k = 0.5 the pair is complex (-1.5 +- j sqrt(k^2 - 1/4)): each column keeps its half-plane
+    steps = np.abs(np.diff(L.poles, axis=0))
+    assert np.all(steps <= 0.5 * np.maximum(np.abs(L.poles[1:]), 1.0))
+    assert np.all(np.abs(np.diff(np.sign(L.poles[gains > 0.6].imag), axis=0)) == 0)
     assert L.fallback_gains == gains.size and L.direct_check_gains == gains.size
     assert L.inserted_gains == 0 and L.zeros.size == 0 and L.radius_rad_s == 50.0
     assert same_set_error(L.open_loop_poles, np.array([-1.0, -2.0, -3.0])) < 1e-15
