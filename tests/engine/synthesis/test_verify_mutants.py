@@ -386,3 +386,12 @@ def test_damping_of_slow_poles_is_relative_to_their_modulus() -> None:
     bad = pole_regions_hold(p, 0.5, None, None)
     assert bad == [f"min_damping: smallest damping ratio {z:.6g} < 0.5"]
     assert pole_regions_hold(p, z * (1 - 1e-3), None, None) == []
+
+
+def test_the_grid_resolves_a_heavily_damped_peak_below_its_pole() -> None:
+    # zeta = 0.5: the peak 1 / (2 zeta sqrt(1 - zeta^2)) sits at wn sqrt(1 - 2 zeta^2) = 0.71 wn,
+    # below |lambda| and outside the points placed around the resonance: the log grid, from
+    # 1e-3 of the slowest pole, must resolve it
+    L = lag2(100.0, 0.5)
+    peak, w = vm._grid_peak(L, eigvals(L.A))
+    np.testing.assert_allclose(peak, 1 / (2 * 0.5 * np.sqrt(1 - 0.25)), rtol=1e-6)
