@@ -150,8 +150,9 @@ def test_the_level_set_iteration_gives_up(monkeypatch: pytest.MonkeyPatch) -> No
     monkeypatch.setattr(vm, "_hamiltonian_imag_freqs", lambda L, g: np.array([1.0, 2.0]))
     count = iter(range(1, 1000))
     rising = lambda L, w: np.array([1.0 + next(count) for _ in np.atleast_1d(w)])  # noqa: E731
-    with pytest.raises(NotConvergedError):
+    with pytest.raises(NotConvergedError) as err:
         vm._level_set_iterations(lag2(100.0, 0.01), 1.0, 0.0, 1e-8, rising)
+    assert err.value.field == "controller"
 
 
 @pytest.mark.parametrize("a, c", [(2.0, 3.0), (1e-3, 1.0), (5e3, 1e-2)])
