@@ -484,3 +484,6 @@ def test_simple_loci_need_no_fallback() -> None:
     for d in (0.0, 0.02):
         L = model_root_locus(two_mode_sys(d), "u", "y", 0.0, 40.0, 40, check_gains=5)
         assert L.fallback_gains == 0
+        # no pole within 1e-3 of another: the tolerance is DIRECT_CHECK_RTOL throughout
+        assert L.direct_check_max_rel_error > 0.0
+        assert L.direct_check_tolerance_ratio == pytest.approx(L.direct_check_max_rel_error / 1e-9, rel=1e-12)
