@@ -487,3 +487,13 @@ def test_simple_loci_need_no_fallback() -> None:
         # no pole within 1e-3 of another: the tolerance is DIRECT_CHECK_RTOL throughout
         assert L.direct_check_max_rel_error > 0.0
         assert L.direct_check_tolerance_ratio == pytest.approx(L.direct_check_max_rel_error / 1e-9, rel=1e-12)
+
+
+def test_a_range_through_zero_gain_passes_the_open_loop_poles() -> None:
+    sys = two_mode_sys()
+    L = model_root_locus(sys, "u", "y", -2.0, 2.0, 5, check_gains=None)
+    i = int(np.flatnonzero(L.gains == 0.0)[0])
+    assert same_set_error(L.poles[i], np.linalg.eigvals(sys.A)) < 1e-12
+    assert L.fallback_gains == 0
+    for k, row in zip(L.gains, L.poles, strict=True):
+        assert same_set_error(row, closed_loop(sys.A, sys.B[:, 0], sys.C[0], 0.0, k)) < 1e-9
