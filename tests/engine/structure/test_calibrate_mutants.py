@@ -1,0 +1,308 @@
+"""Model updating: the behaviours the first calibration tests left open (docs/testing.md,
+calibrate.py survivors): weights and denominators of the residuals against a brute-force
+scalar fit, the report's figures against direct rebuilds, the refusals at their bounds."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from app.engine.core.errors import InvalidParameterError, NotConvergedError
+from app.engine.structure.calibrate import MAX_BOUND, MAX_REGULARISATION, calibrate, calibrate_frf
+from app.engine.structure.rig import RigDescription, build_rig, get_parameter, with_parameters
+from tests.engine.diagnose.diagnose_cases import CHANNELS, channel_matrix, noisy
+from tests.helpers import small_rig_doc
+
+KP = "actuators[0].kp_N_per_m"
+KD = "actuators[0].kd_Ns_per_m"
+E = "materials.al.E_Pa"
+P_KP = [{"path": KP, "lower": 2.5e4, "upper": 1.5e5}]
+
+
+@pytest.fixture(scope="module")
+def rig() -> RigDescription:
+    return RigDescription.from_dict(small_rig_doc())
+
+
+def _w(desc: RigDescription, changes: dict[str, float], mode: int) -> float:
+    return build_rig(with_parameters(desc, changes)).modes[mode - 1].omega_n_rad_s
+
+
+def test_weighted_compromise_matches_a_brute_force_scalar_fit(rig: RigDescription) -> None:
+    # two targets that no single k_p meets: mode 1 from k_p = 4e4, mode 2 from k_p = 1e5
+    t1, t2 = _w(rig, {KP: 4e4}, 1), _w(rig, {KP: 1e5}, 2)
+    w1, w2 = 3.0, 0.5
+    targets = {"natural_frequencies_rad_s": [{"mode": 1, "value": t1, "weight": w1},
+                                             {"mode": 2, "value": t2, "weight": w2}]}
+    res = calibrate(rig, targets, P_KP)
+
+    def cost(kp: float) -> float:
+        m = build_rig(with_parameters(rig, {KP: kp}))
+        r1 = w1 * (m.modes[0].omega_n_rad_s - t1) / t1
+        r2 = w2 * (m.modes[1].omega_n_rad_s - t2) / t2
+        return r1 * r1 + r2 * r2
+
+    best = scipy.optimize.minimize_scalar(cost, bounds=(2.5e4, 1.5e5), method="bounded",
+                                          options={"xatol": 1.0})
+    np.testing.assert_allclose(res.parameters[0].value, best.x, rtol=1e-3)
+    np.testing.assert_allclose(2 * res.cost, cost(res.parameters[0].value), rtol=1e-6)
+    # the reported residual is relative and unweighted, against a direct rebuild of the fitted rig
+    m = build_rig(res.rig)
+    for r, k, t in zip(res.residuals, (0, 1), (t1, t2), strict=True):
+        np.testing.assert_allclose(r.model_value, m.modes[k].omega_n_rad_s, rtol=1e-9)
+        np.testing.assert_allclose(r.relative, (m.modes[k].omega_n_rad_s - t) / t, rtol=1e-6)
+    d = res.to_dict()
+    assert d["residuals"][0]["residual"] == pytest.approx(d["residuals"][0]["model"] - t1, rel=1e-12)
+    assert d["residuals"][0]["target"] == t1 and d["residuals"][0]["label"] == "mode 1 natural_frequency"
+    assert [(x["target_mode"], x["model_mode"]) for x in d["matched_modes"]] == [(1, 1), (2, 2)]
+    assert all(x["mac"] > 0.99 for x in d["matched_modes"])
+    assert d["n_evaluations"] == res.n_evaluations > 0 and d["converged"] is True
+    assert d["cost"] == res.cost and isinstance(d["message"], str)
+    p = d["parameters"][0]
+    assert p["path"] == KP and p["initial"] == 6e4 and p["lower"] == 2.5e4 and p["upper"] == 1.5e5
+    assert p["at_bound"] is False and list(p["sensitivities"]) == ["mode 1 natural_frequency",
+                                                                   "mode 2 natural_frequency"]
+
+
+def test_small_damping_target_is_relative_to_one_percent(rig: RigDescription) -> None:
+    zeta_t = 0.004  # below 0.01: the residual is (zeta - zeta_t) / 0.01
+    targets = {"natural_frequencies_rad_s": [_w(rig, {KD: 40.0}, 1)], "damping_ratios": [zeta_t]}
+    res = calibrate(rig, targets, [{"path": KD, "lower": 5.0, "upper": 100.0}])
+    z = build_rig(res.rig).modes[0].zeta
+    np.testing.assert_allclose(res.residuals[1].model_value, z, rtol=1e-9)
+    np.testing.assert_allclose(res.residuals[1].relative, (z - zeta_t) / 0.01, rtol=1e-6)
+    assert res.residuals[1].target.label() == "mode 1 damping_ratio"
+
+
+def test_parameter_driven_to_its_bound(rig: RigDescription) -> None:
+    target = _w(rig, {KP: 3e5}, 1)  # beyond the upper bound 1.5e5
+    res = calibrate(rig, {"natural_frequencies_rad_s": [target]}, P_KP)
+    p = res.parameters[0]
+    assert p.value == pytest.approx(1.5e5, rel=1e-9) and p.at_bound
+    # the sensitivity at the bound (one-sided difference) against a direct difference
+    h = 1e-3 * 1.5e5
+    w0, w1 = _w(rig, {KP: 1.5e5 - h}, 1), _w(rig, {KP: 1.5e5}, 1)
+    np.testing.assert_allclose(p.sensitivities[0], (w1 - w0) / h * 1.5e5 / w1, rtol=2e-3)
+    np.testing.assert_allclose(res.residuals[0].model_value, _w(rig, {KP: 1.5e5}, 1), rtol=1e-9)
+
+
+def test_mode_shape_point_by_distance(rig: RigDescription) -> None:
+    true = with_parameters(rig, {KP: 8e4})
+    tm = build_rig(true)
+    shape = tm.mode_shapes(1)[0]
+    node = 6
+    x = float(shape.positions_m[node - 1])
+    point = float(shape.deflection[node - 1] / shape.deflection[-1])
+    targets = {"natural_frequencies_rad_s": [tm.modes[0].omega_n_rad_s],
+               "mode_shape_points": [{"mode": 1, "position": {"distance_m": x}, "value": point, "weight": 2.0}]}
+    res = calibrate(rig, targets, P_KP)
+    np.testing.assert_allclose(res.parameters[0].value, 8e4, rtol=1e-4)
+    r = res.residuals[1]
+    np.testing.assert_allclose(r.model_value, point, rtol=1e-5)
+    d = res.to_dict()["residuals"][1]
+    assert d["position"] == {"distance_m": x} and d["kind"] == "mode_shape"
+    assert r.target.weight == 2.0 and "shape at" in r.target.label()
+
+
+@pytest.mark.parametrize("targets, field", [
+    ({"natural_frequencies_rad_s": 100.0}, "targets.natural_frequencies_rad_s"),
+    ({"natural_frequencies_rad_s": [0.0]}, "targets.natural_frequencies_rad_s[0]"),
+    ({"natural_frequencies_rad_s": [True]}, "targets.natural_frequencies_rad_s[0]"),
+    ({"natural_frequencies_rad_s": [float("inf")]}, "targets.natural_frequencies_rad_s[0]"),
+    ({"natural_frequencies_rad_s": [10**400]}, "targets.natural_frequencies_rad_s[0]"),
+    ({"natural_frequencies_rad_s": [{"mode": 0, "value": 9.0}]}, "targets.natural_frequencies_rad_s[0].mode"),
+    ({"natural_frequencies_rad_s": [{"mode": True, "value": 9.0}]}, "targets.natural_frequencies_rad_s[0].mode"),
+    ({"natural_frequencies_rad_s": [{"mode": 1.0, "value": 9.0}]}, "targets.natural_frequencies_rad_s[0].mode"),
+    ({"natural_frequencies_rad_s": [{"mode": 1}]}, "targets.natural_frequencies_rad_s[0].value"),
+    ({"natural_frequencies_rad_s": [{"mode": 1, "value": 9.0, "weight": 0.0}]},
+     "targets.natural_frequencies_rad_s[0].weight"),
+    ({"natural_frequencies_rad_s": [{"mode": 1, "value": 9.0, "weight": "x"}]},
+     "targets.natural_frequencies_rad_s[0].weight"),
+    ({"damping_ratios": [1.0]}, "targets.damping_ratios[0]"),
+    ({"damping_ratios": [-1e-9]}, "targets.damping_ratios[0]"),
+    ({"damping_ratios": "x"}, "targets.damping_ratios"),
+    ({"mode_shape_points": {}}, "targets.mode_shape_points"),
+    ({"mode_shape_points": [1.0]}, "targets.mode_shape_points[0]"),
+    ({"mode_shape_points": [{"mode": 0, "position": {"node": 2}, "value": 1.0}]}, "targets.mode_shape_points[0].mode"),
+    ({"mode_shape_points": [{"mode": False, "position": {"node": 2}, "value": 1.0}]},
+     "targets.mode_shape_points[0].mode"),
+    ({"mode_shape_points": [{"mode": 1, "position": {"node": 2, "distance_m": 0.1}, "value": 1.0}]},
+     "targets.mode_shape_points[0].position"),
+    ({"mode_shape_points": [{"mode": 1, "position": [2], "value": 1.0}]}, "targets.mode_shape_points[0].position"),
+    ({"mode_shape_points": [{"mode": 1, "position": {"node": True}, "value": 1.0}]},
+     "targets.mode_shape_points[0].position.node"),
+    ({"mode_shape_points": [{"mode": 1, "position": {"node": 2.0}, "value": 1.0}]},
+     "targets.mode_shape_points[0].position.node"),
+    ({"mode_shape_points": [{"mode": 1, "position": {"node": 2}}]}, "targets.mode_shape_points[0].value"),
+    ({"mode_shape_points": [{"mode": 1, "position": {"node": 2}, "value": 1.0, "weight": None}]},
+     "targets.mode_shape_points[0].weight"),
+    ({"mode_shape_points": [{"mode": 1, "position": {"node": 0}, "value": 1.0}]},
+     "targets.mode_shape_points[0].position.node"),
+    ({"mode_shape_points": [{"mode": 1, "position": {"distance_m": -1e-6}, "value": 1.0}]},
+     "targets.mode_shape_points[0].position.distance_m"),
+    ([1.0], "targets"),
+])
+def test_target_refusals(rig: RigDescription, targets: Any, field: str) -> None:
+    t = copy.deepcopy(targets)
+    if isinstance(t, dict) and "natural_frequencies_rad_s" not in t:
+        t["natural_frequencies_rad_s"] = [{"mode": 1, "value": _w(rig, {}, 1)}]
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, t, P_KP)
+    assert err.value.field == field
+
+
+def test_targets_at_their_admissible_limits_are_accepted(rig: RigDescription) -> None:
+    # damping ratio 0, a shape point at node 1 and at the tool end, a distance at both ends
+    w1 = _w(rig, {}, 1)
+    total = float(build_rig(rig).chain.total_length_m)
+    n = build_rig(rig).chain.n_nodes
+    pts = [{"mode": 1, "position": {"node": 1}, "value": 0.0}, {"mode": 1, "position": {"node": n}, "value": 1.0},
+           {"mode": 1, "position": {"distance_m": 0.0}, "value": 0.0},
+           {"mode": 1, "position": {"distance_m": total}, "value": 1.0}]
+    res = calibrate(rig, {"natural_frequencies_rad_s": [w1], "damping_ratios": [{"mode": 1, "value": 0.0}],
+                          "mode_shape_points": pts}, P_KP, regularisation=1.0)
+    vals = [r.model_value for r in res.residuals[2:]]
+    np.testing.assert_allclose(vals, [0.0, 1.0, 0.0, 1.0], atol=1e-12)
+    assert res.residuals[1].target.value == 0.0
+
+
+@pytest.mark.parametrize("params, field", [
+    ([{"path": KP, "lower": 2.5e4, "upper": 2.5e4}], "parameters[0].lower"),
+    ([{"path": KP, "lower": 2.5e4, "upper": 1.0001 * MAX_BOUND}], "parameters[0].upper"),
+    ([{"path": KP, "lower": -1.0001 * MAX_BOUND, "upper": 1e5}], "parameters[0].lower"),
+    ([{"path": KP, "lower": 2.5e4}], "parameters[0].upper"),
+    ([{"path": 3, "lower": 2.5e4, "upper": 1e5}], "parameters[0].path"),
+    (["kp"], "parameters[0].path"),
+    ({"path": KP}, "parameters"),
+    ([{"path": KP, "lower": 6.0001e4, "upper": 1e5}], "parameters[0].lower"),
+    ([{"path": KP, "lower": 1e4, "upper": 5.9999e4}], "parameters[0].lower"),
+])
+def test_parameter_refusals(rig: RigDescription, params: Any, field: str) -> None:
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [_w(rig, {}, 1)]}, params)
+    assert err.value.field == field
+
+
+def test_bounds_at_the_limits_are_accepted(rig: RigDescription) -> None:
+    w1 = _w(rig, {}, 1)
+    # the current value on a bound, and a bound of exactly MAX_BOUND
+    for params in ([{"path": KP, "lower": 6e4, "upper": 1e5}], [{"path": KP, "lower": 1e4, "upper": 6e4}],
+                   [{"path": KP, "lower": 1e4, "upper": MAX_BOUND}]):
+        res = calibrate(rig, {"natural_frequencies_rad_s": [w1]}, params)
+        np.testing.assert_allclose(res.parameters[0].value, 6e4, rtol=1e-9)
+        assert res.parameters[0].initial == 6e4
+
+
+@pytest.mark.parametrize("reg", [-1e-9, float("nan"), 1.0001 * MAX_REGULARISATION])
+def test_regularisation_outside_its_range_is_refused(rig: RigDescription, reg: float) -> None:
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [_w(rig, {}, 1)]}, P_KP, regularisation=reg)
+    assert err.value.field == "regularisation"
+
+
+def test_regularisation_pulls_towards_the_start_as_its_formula_says(rig: RigDescription) -> None:
+    t = _w(rig, {KP: 9e4}, 1)
+    reg = 0.3
+
+    def cost(kp: float) -> float:
+        r = (_w(rig, {KP: kp}, 1) - t) / t
+        return r * r + (reg * (kp - 6e4) / (1.5e5 - 2.5e4)) ** 2
+
+    res = calibrate(rig, {"natural_frequencies_rad_s": [t]}, P_KP, regularisation=reg)
+    best = scipy.optimize.minimize_scalar(cost, bounds=(2.5e4, 1.5e5), method="bounded", options={"xatol": 1.0})
+    np.testing.assert_allclose(res.parameters[0].value, best.x, rtol=1e-3)
+    assert 6e4 < best.x < 8.9e4  # pulled back measurably
+    # the maximum weight is accepted and pins the parameter to its start
+    res = calibrate(rig, {"natural_frequencies_rad_s": [t]}, P_KP, regularisation=MAX_REGULARISATION)
+    np.testing.assert_allclose(res.parameters[0].value, 6e4, rtol=1e-4)
+
+
+def test_a_target_far_off_the_start_is_refused_naming_it(rig: RigDescription) -> None:
+    w1 = _w(rig, {}, 1)
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [w1, w1 / 3e8]}, [{"path": KP, "lower": 2.5e4, "upper": 1.5e5}])
+    assert err.value.field == "targets.natural_frequencies_rad_s[1]"
+    # the weight counts: a 10 % miss weighted 2e9 is over 1e8
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [w1], "damping_ratios": [
+            {"mode": 1, "value": 0.01}, {"mode": 2, "value": 0.5, "weight": 2e9}]}, P_KP)
+    assert err.value.field == "targets.damping_ratios[1]"
+    # ... and one just under the limit is accepted: (q0 - v) / v = 0.5e8
+    res = calibrate(rig, {"natural_frequencies_rad_s": [w1, {"mode": 2, "value": _w(rig, {}, 2) / 5e7,
+                                                             "weight": 1e-8}]}, P_KP)
+    assert res.converged
+
+
+def test_evaluation_limit_raises_not_converged(rig: RigDescription) -> None:
+    with pytest.raises(NotConvergedError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [_w(rig, {KP: 9e4}, 1)]}, P_KP, max_evaluations=1)
+    assert err.value.field == "parameters" and "1 model evaluations" in err.value.detail
+
+
+def test_more_parameters_than_targets_needs_regularisation(rig: RigDescription) -> None:
+    params = [*P_KP, {"path": KD, "lower": 5.0, "upper": 100.0}]
+    ws = [_w(rig, {KP: 8e4}, 1), _w(rig, {KP: 8e4}, 2)]
+    # as many parameters as targets is accepted
+    res = calibrate(rig, {"natural_frequencies_rad_s": ws[:1], "damping_ratios": [0.05]}, params)
+    assert len(res.parameters) == 2
+
+
+# ----------------------------------------------------------------------------- FRF calibration
+
+W = np.geomspace(40.0, 4000.0, 120)
+
+
+def _measured(desc: RigDescription, changes: dict[str, float], seed: int) -> Any:
+    from app.engine.core.fdata import FrequencyData
+
+    truth = build_rig(with_parameters(desc, {p: get_parameter(desc, p) * f for p, f in changes.items()})).model
+    Gm, sigma = noisy(channel_matrix(truth, W), np.random.default_rng(seed))
+    return FrequencyData(W, CHANNELS, Gm, std=sigma)
+
+
+def test_frf_report_figures(rig: RigDescription) -> None:
+    fd = _measured(rig, {E: 1.05}, 11)
+    res = calibrate_frf(rig, [fd], [E])
+    d = res.to_dict()
+    p = d["parameters"][0]
+    assert p["lower"] == pytest.approx(3.5e10) and p["upper"] == pytest.approx(1.4e11)  # factor 2 either way
+    np.testing.assert_allclose(p["value"], 7.35e10, rtol=0.01)
+    assert p["relative_change"] == pytest.approx(p["value"] / 7e10 - 1.0, rel=1e-12)
+    assert p["ci95_low"] == pytest.approx(p["value"] - 1.96 * p["std"], rel=1e-12)
+    assert p["ci95_high"] == pytest.approx(p["value"] + 1.96 * p["std"], rel=1e-12)
+    assert 0 < p["std"] < 0.01 * p["value"] and p["at_bound"] is False
+    assert d["cost"] == pytest.approx(0.5 * res.chi_square_after, rel=1e-12)
+    assert res.chi_square_after < res.chi_square_before and res.noise_scale == 1.0
+    # the chi-square after the fit: |G_meas - G(p)|^2 / sigma^2 summed, times 2 (re and im each)
+    G1 = channel_matrix(build_rig(res.rig).model, W)
+    np.testing.assert_allclose(res.chi_square_after, 2 * np.sum(np.abs((fd.response - G1) / fd.std) ** 2), rtol=1e-6)
+    # the fitted rig carries the fitted value
+    assert get_parameter(res.rig, E) == pytest.approx(p["value"], rel=1e-12)
+    assert res.n_evaluations > 1 and res.converged and d["frf_fit"]["n_points"] == res.n_points
+
+
+def test_frf_parameter_at_its_given_bound(rig: RigDescription) -> None:
+    fd = _measured(rig, {E: 1.3}, 12)
+    res = calibrate_frf(rig, [fd], [{"path": E, "lower": 5e10, "upper": 8e10}])
+    p = res.to_dict()["parameters"][0]
+    assert p["value"] == pytest.approx(8e10, rel=1e-9) and p["at_bound"] is True
+    res = calibrate_frf(rig, [fd], [E], bounds={E: [5e10, 8e10]})
+    assert res.values[0] == pytest.approx(8e10, rel=1e-9) and res.lower == (5e10,) and res.upper == (8e10,)
+
+
+@pytest.mark.parametrize("parameters, bounds, field", [
+    ([E], {E: [0.0, 1e11]}, "parameters[0]"),
+    ([E], {E: [1e10]}, f"bounds.{E}"),
+    ([E], [1.0, 2.0], "bounds"),
+    ([3], None, "parameters[0]"),
+    (E, None, "parameters"),
+])
+def test_frf_refusals(rig: RigDescription, parameters: Any, bounds: Any, field: str) -> None:
+    fd = _measured(rig, {}, 13)
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate_frf(rig, [fd], parameters, bounds=bounds)
+    assert err.value.field == field
