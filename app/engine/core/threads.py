@@ -10,6 +10,13 @@ and the service already runs requests in parallel. So those loops run inside
 
 The limit is the process's (threadpoolctl changes the BLAS library's setting); the
 context manager restores the previous limit on exit, so nested uses compose.
+
+One :class:`threadpoolctl.ThreadpoolController` serves every call: building one scans the
+process's loaded libraries (``/proc/self/maps``), 0.6 ms a call measured here against 15 us
+for a limit through the kept controller. ``threadpool_limits()`` builds a new one each time,
+which made the per-gain eigenvalue loop of the PD comparison of a 4-state synthesis spend
+10 of its 13 s in that scan (4077 calls). The controller is made at the first use, after
+numpy and scipy have loaded their BLAS libraries (both import theirs at import).
 """
 
 from __future__ import annotations
@@ -17,10 +24,23 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from threadpoolctl import threadpool_limits
+import numpy  # noqa: F401  (loads numpy's BLAS before the controller looks for it)
+import scipy.linalg  # noqa: F401  (scipy's own OpenBLAS)
+from threadpoolctl import ThreadpoolController
 
 #: BLAS threads inside the engine's loops of small dense solves.
 LOOP_BLAS_THREADS = 1
+
+_controller: ThreadpoolController | None = None
+
+
+def _blas_controller() -> ThreadpoolController:
+    """The process's one controller of its BLAS libraries (made at the first use)."""
+    global _controller
+    if _controller is None:
+        _controller = ThreadpoolController()
+    return _controller
+
 
 def limit_blas_threads(limit: int | None) -> Callable[[], None]:
     """Limit the process's BLAS to ``limit`` threads from now on; return the function that restores it.
@@ -38,7 +58,7 @@ def limit_blas_threads(limit: int | None) -> Callable[[], None]:
         return lambda: None
     if limit < 0:
         raise ValueError(f"a BLAS thread limit is a positive count or 0 for the library default, not {limit}")
-    limiter = threadpool_limits(limits=limit, user_api="blas")
+    limiter = _blas_controller().limit(limits=limit, user_api="blas")
     return limiter.restore_original_limits
 
 

@@ -52,3 +52,17 @@ def test_threadpoolctl_is_called_in_one_place_only() -> None:
     others = [str(p.relative_to(app_dir)) for p in sorted(app_dir.rglob("*.py"))
               if "threadpool_limits" in p.read_text(encoding="utf-8") and p.name != "threads.py"]
     assert others == []
+
+
+def test_every_blas_library_follows_the_limit() -> None:
+    """numpy's and scipy's OpenBLAS both (the kept controller must know each library loaded)."""
+    libs = [p for p in threadpool_info() if p.get("user_api") == "blas"]
+    assert len({p["filepath"] for p in libs}) >= 2, "numpy and scipy each load their own OpenBLAS here"
+    restore = limit_blas_threads(2)
+    try:
+        assert blas_limits() == [2] * len(libs)
+        with blas_threads():
+            assert blas_limits() == [1] * len(libs)
+        assert blas_limits() == [2] * len(libs)
+    finally:
+        restore()
