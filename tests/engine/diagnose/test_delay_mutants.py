@@ -6,6 +6,8 @@ a pure delay); the weighted phase slope is checked against a weighted least-squa
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -176,3 +178,103 @@ def test_phase_slope_unwraps_each_channel_run_separately() -> None:
     sh = flat(OMEGA, Gm=sh.G0 * np.exp(-1j * sh.omega_rad_s * tau_pt))
     got = delay._phase_slope(sh, sh.G0, np.ones(sh.n, bool))
     assert got == pytest.approx(_lstsq_slope(sh, tau_pt, np.ones(sh.n, bool)), rel=1e-10)
+
+
+def test_evidence_on_every_channel_reads_in_full() -> None:
+    ev = KINDS["time_delay"].evidence(Effect("time_delay", {}, (2e-3,)), flat(OMEGA))
+    assert ev == "the phase of G_meas / G_model on every channel falls linearly with frequency: a delay of 2 ms"
+
+
+def test_proposal_for_an_input_without_channels_is_zero() -> None:
+    """An input of the model that no measured channel has: no points, no delay."""
+    sh = dataclasses.replace(flat(OMEGA), inputs=("u1", "u2", "u3"))
+    (eff,) = delay.propose_delays(sh, Parts.identity(sh.n), [{"input": "u3"}])
+    assert eff.theta[0] == 0.0
+
+
+TOP = 1400.0
+SPARSE = np.array([600.0, 830.0, 1010.0, 1270.0, TOP])
+STEP = np.pi / (4 * TOP)
+
+
+def _misled(tau: float):
+    sh = flat(SPARSE)
+    sh = flat(SPARSE, Gm=delayed(sh, tau))
+    assert abs(delay._phase_slope(sh, sh.G0, np.ones(sh.n, bool)) - tau) > 2 * STEP  # the premise
+    return delay.propose_delays(sh, Parts.identity(sh.n), [{}])[0].theta[0]
+
+
+def test_scan_points_are_eighth_turn_steps_from_minus_five_turns() -> None:
+    got = _misled(0.0131)
+    k = (got + 10 * np.pi / TOP) / STEP
+    assert abs(k - round(k)) < 1e-6
+
+
+def test_scan_includes_its_upper_end() -> None:
+    """A delay of exactly five turns at the top frequency is the scan's last point."""
+    tau = 10 * np.pi / TOP
+    assert abs(_misled(tau) - tau) <= 1e-12
+
+
+def test_scan_does_not_reach_beyond_five_turns() -> None:
+    """5.3 turns at the top frequency lie outside the documented scan (+/- 5 turns): with a
+    misleading phase slope the proposal cannot land on them."""
+    tau = 5.3 * 2 * np.pi / TOP
+    assert abs(_misled(tau) - tau) > STEP / 2
+
+
+def test_scan_takes_the_least_chi_square_delay() -> None:
+    """Two columns with different delays and noise levels in several ratios: the proposal is the
+    delay of least chi-square (computed here directly) among the scan's points and the slope's guess."""
+    sh0 = flat(SPARSE)
+    tau_pt = np.where(sh0.in_idx == 0, 0.0131, 0.0052)
+    rng = np.random.default_rng(11)
+    spread = rng.uniform(0.5, 2.0, sh0.n)
+    span = 10 * np.pi / TOP
+    picked = set()
+    for ratio in np.geomspace(0.3, 3.0, 15):
+        sig = np.abs(sh0.G0) * np.where(sh0.in_idx == 0, 1.0, ratio) * spread
+        Gm = sh0.G0 * np.exp(-1j * sh0.omega_rad_s * tau_pt)
+        sh = flat(SPARSE, Gm=Gm, sigma=sig)
+        guess = delay._phase_slope(sh, sh.G0, np.ones(sh.n, bool))
+        cand = np.r_[guess, -span + STEP * np.arange(81)]
+        chi = [np.sum(np.abs((sh.Gm - sh.G0 * np.exp(-1j * sh.omega_rad_s * t)) / sig) ** 2) for t in cand]
+        got = delay.propose_delays(sh, Parts.identity(sh.n), [{}])[0].theta[0]
+        assert got == pytest.approx(cand[int(np.argmin(chi))], abs=1e-12)
+        picked.add(round(got, 9))
+    assert len(picked) >= 2  # the premise: the noise ratio decides between the columns
+
+
+def test_phase_slope_of_a_small_low_frequency_sum() -> None:
+    """Three points below 0.1 rad/s at SNR 3.5: the normal equation's sum is below 1."""
+    om = np.array([0.05, 0.07, 0.1])
+    sh = flat(om)
+    tau_pt = 2e-3 * np.array([1.0, 1.3, 0.8] * 4)
+    sh = flat(om, Gm=sh.G0 * np.exp(-1j * sh.omega_rad_s * tau_pt), sigma=np.abs(sh.G0) / 3.5)
+    got = delay._phase_slope(sh, sh.G0, np.ones(sh.n, bool))
+    assert got == pytest.approx(_lstsq_slope(sh, tau_pt, np.ones(sh.n, bool)), rel=1e-10)
+
+
+def test_phase_slope_keeps_points_just_above_snr_3() -> None:
+    sh = flat(OMEGA)
+    tau_pt = np.where(sh.in_idx == 0, 2e-3, 5e-3)
+    snr = np.where(sh.in_idx == 0, 50.0, 3.5)
+    sh = flat(OMEGA, Gm=sh.G0 * np.exp(-1j * sh.omega_rad_s * tau_pt), sigma=np.abs(sh.G0) / snr)
+    got = delay._phase_slope(sh, sh.G0, np.ones(sh.n, bool))
+    assert got == pytest.approx(_lstsq_slope(sh, tau_pt, np.ones(sh.n, bool)), rel=1e-10)
+
+
+def test_phase_slope_on_one_input_skips_the_other_columns_runs() -> None:
+    """The mask of input u2 is empty on the first run (y1, u1): the later runs still count."""
+    sh = flat(OMEGA)
+    sh = flat(OMEGA, Gm=delayed(sh, 2.5e-3, sh.in_idx == 1))
+    assert delay._phase_slope(sh, sh.G0, sh.in_idx == 1) == pytest.approx(2.5e-3, rel=1e-12)
+
+
+def test_phase_slope_when_the_first_point_lies_near_minus_pi() -> None:
+    """The phase starts at -3 rad and passes -pi at the second point: the unwrapped phase is
+    continuous from the first point's principal value."""
+    om = np.geomspace(1000.0, 2000.0, 10)
+    sh = flat(om)
+    sh = flat(om, Gm=delayed(sh, 3e-3))
+    assert delay._phase_slope(sh, sh.G0, np.ones(sh.n, bool)) == pytest.approx(3e-3, rel=1e-12)
