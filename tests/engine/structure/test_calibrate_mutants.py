@@ -306,3 +306,51 @@ def test_frf_refusals(rig: RigDescription, parameters: Any, bounds: Any, field: 
     with pytest.raises(InvalidParameterError) as err:
         calibrate_frf(rig, [fd], parameters, bounds=bounds)
     assert err.value.field == field
+
+
+def test_report_dicts_and_mac_against_a_direct_computation() -> None:
+    # the tool-stiffness case of test_calibrate: the tool mode's shape changes along the fit
+    doc = small_rig_doc()
+    doc["segments"][2]["section"]["I_m4"] = 8e-12
+    start = RigDescription.from_dict(doc)
+    true = build_rig(with_parameters(start, {"segments[2].section.I_m4": 2e-11}))
+    t2 = true.modes[1].omega_n_rad_s
+    res = calibrate(start, {"natural_frequencies_rad_s": [{"mode": 2, "value": t2}],
+                            "mode_shape_points": [{"mode": 2, "position": {"node": 6}, "value": 0.3}]},
+                    [{"path": "segments[2].section.I_m4", "lower": 2e-12, "upper": 1e-10}])
+    b0, b1 = build_rig(start), build_rig(res.rig)
+    a = b0.nodal_eigenvectors[:, b0.mode_columns[1]]
+    (tm, mm, mac), = res.matched_modes
+    b = b1.nodal_eigenvectors[:, b1.mode_columns[mm - 1]]
+    direct = abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real)
+    assert tm == 2 and direct < 0.9999  # the shape did change
+    np.testing.assert_allclose(mac, direct, rtol=1e-9)
+    # the shape residual is absolute (denominator 1), the shape value the deflection ratio to the tool end
+    shape = b1.mode_shapes(mm)[mm - 1]
+    ratio = float(shape.deflection[5] / shape.deflection[-1])
+    r = res.residuals[1]
+    np.testing.assert_allclose(r.model_value, ratio, rtol=1e-6)
+    np.testing.assert_allclose(r.relative, ratio - 0.3, rtol=1e-6)
+    d = res.to_dict()
+    assert d["residuals"][1] == {"kind": "mode_shape", "mode": 2, "target": 0.3, "model": r.model_value,
+                                 "residual": r.model_value - 0.3, "relative": r.relative,
+                                 "label": "mode 2 shape at {'node': 6}", "position": {"node": 6}}
+    assert d["matched_modes"] == [{"target_mode": 2, "model_mode": mm, "mac": mac}]
+    assert set(d) == {"parameters", "residuals", "matched_modes", "cost", "n_evaluations", "converged", "message"}
+    p = res.parameters[0]
+    assert d["parameters"][0] == {"path": p.path, "initial": 8e-12, "value": p.value, "lower": 2e-12,
+                                  "upper": 1e-10, "at_bound": p.at_bound,
+                                  "sensitivities": {"mode 2 natural_frequency": p.sensitivities[0],
+                                                    "mode 2 shape at {'node': 6}": p.sensitivities[1]}}
+    with pytest.raises(ValueError):
+        p.to_dict(["only one label"])
+
+
+def test_confounded_parameters_are_named_largest_first(rig: RigDescription) -> None:
+    # K_P - k_s: in bound-scaled coordinates the null direction is (4e4, 7e4) / norm: k_s first
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [_w(rig, {}, k) for k in (1, 2, 3)]}, [
+            {"path": "actuators[0].kp_N_per_m", "lower": 3e4, "upper": 1e5},
+            {"path": "actuators[0].ks_N_per_m", "lower": 0.0, "upper": 4e4},
+        ])
+    assert "tell actuators[0].ks_N_per_m and actuators[0].kp_N_per_m apart" in err.value.detail
