@@ -167,6 +167,8 @@ def test_targets_at_their_admissible_limits_are_accepted(rig: RigDescription) ->
                           "mode_shape_points": pts}, P_KP, regularisation=1.0)
     vals = [r.model_value for r in res.residuals[2:]]
     np.testing.assert_allclose(vals, [0.0, 1.0, 0.0, 1.0], atol=1e-12)
+    # a quantity that is 0 has no relative sensitivity (reported 0); the tool end's ratio is 1 always
+    np.testing.assert_array_equal(res.parameters[0].sensitivities[2:], [0.0, 0.0, 0.0, 0.0])
     assert res.residuals[1].target.value == 0.0
 
 
