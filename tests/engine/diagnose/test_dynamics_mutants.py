@@ -164,3 +164,63 @@ def test_lag_proposal_between_scan_points_takes_the_nearest() -> None:
     sh = flat(OMEGA, Gm=np.where(on, lag(sh0.s, wb), 1.0) * sh0.G0)
     eff = dynamics.propose_lag(sh, Parts.identity(sh.n), "actuator_lag", {"input": "u1"})
     assert np.exp(eff.theta[0]) == pytest.approx(grid[31], rel=1e-12)
+
+
+@pytest.mark.parametrize(("g", "pol"), [(0.9, False), (0.0, False), (-0.01, True)])
+def test_polarity_note_only_for_a_negative_gain(g: float, pol: bool) -> None:
+    ev = KINDS["input_gain"].evidence(Effect("input_gain", {"input": "u1"}, (g,)), flat(OMEGA))
+    assert ev.endswith("; the sign is reversed (check the polarity)") is pol
+    if not pol:
+        assert ev.endswith(" %")
+
+
+def test_evidence_texts_in_full() -> None:
+    sh = flat(OMEGA)
+    ev = KINDS["sensor_gain"].evidence(Effect("sensor_gain", {"output": "y1"}, (-0.5,)), sh)
+    assert ev == ("output y1's row of G_meas is -0.5 times the model's at every frequency: a calibration "
+                  "error of -150 %; the sign is reversed (check the polarity)")
+    ev = KINDS["actuator_lag"].evidence(Effect("actuator_lag", {"input": "u1"}, (np.log(250.0),)), sh)
+    assert ev == ("input u1's column rolls off with a shared first-order phase lag (45 degrees at 250 rad/s): "
+                  "actuator or amplifier dynamics with bandwidth 250 rad/s")
+
+
+def test_lag_plausibility_at_its_bounds_is_accepted() -> None:
+    """Bandwidths exactly a decade below and two decades above the band are still plausible."""
+    k = KINDS["sensor_lag"]
+    for om, wb in ((np.array([20.0, 30.0, 40.0]), 2.0), (np.array([0.01, 0.02, 0.04]), 4.0)):
+        assert float(np.exp(np.log(wb))) == wb  # the premise: an exact round trip
+        assert wb in (om.min() / 10.0, 100.0 * om.max())
+        assert k.plausibility(Effect("sensor_lag", {"output": "y1"}, (np.log(wb),)), flat(om)) is None
+
+
+def test_gain_proposal_with_a_small_weighted_sum() -> None:
+    """Noise ten times the response: the normal equation's sum is below 1, the gain is still the
+    least-squares one."""
+    sh0 = flat(OMEGA)
+    on = sh0.in_idx == 0
+    rng = np.random.default_rng(3)
+    sig = 10.0 * np.abs(sh0.G0)
+    Gm = np.where(on, 1.3, 1.0) * sh0.G0 + sig * (rng.standard_normal(sh0.n) + 1j * rng.standard_normal(sh0.n))
+    sh = flat(OMEGA, Gm=Gm, sigma=sig)
+    assert np.sum(np.abs(sh0.G0[on] / sig[on]) ** 2) < 1.0  # the premise
+    eff = dynamics.propose_gain(sh, Parts.identity(sh.n), "input_gain", {"input": "u1"})
+    assert eff.theta[0] == pytest.approx(_lstsq_gain(sh0.G0[on], Gm[on], sig[on]), rel=1e-10)
+
+
+def test_lag_proposal_takes_the_least_chi_square_bandwidth() -> None:
+    """The two rows of input u1's column have lags of different bandwidths and the noise, in
+    several ratios, decides: the proposal is the scan's bandwidth of least chi-square (here)."""
+    sh0 = flat(OMEGA)
+    on = sh0.in_idx == 0
+    wbs = np.where(sh0.out_idx == 0, 60.0, 900.0)
+    Gm = np.where(on, lag(sh0.s, wbs), 1.0) * sh0.G0
+    grid = np.geomspace(LO / 10.0, HI * 100.0, 61)
+    picked = set()
+    for ratio in np.geomspace(0.1, 10.0, 15):
+        sig = np.abs(sh0.G0) * np.where(sh0.out_idx == 0, 1.0, ratio) * np.geomspace(0.5, 2.0, sh0.n)
+        sh = flat(OMEGA, Gm=Gm, sigma=sig)
+        chi = [np.sum(np.abs((Gm[on] - sh0.G0[on] * lag(sh0.s[on], w)) / sig[on]) ** 2) for w in grid]
+        eff = dynamics.propose_lag(sh, Parts.identity(sh.n), "actuator_lag", {"input": "u1"})
+        assert np.exp(eff.theta[0]) == pytest.approx(grid[int(np.argmin(chi))], rel=1e-12)
+        picked.add(int(np.argmin(chi)))
+    assert len(picked) >= 2  # the premise: the noise ratio decides
