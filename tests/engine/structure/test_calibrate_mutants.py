@@ -233,6 +233,10 @@ def test_a_target_far_off_the_start_is_refused_naming_it(rig: RigDescription) ->
         calibrate(rig, {"natural_frequencies_rad_s": [w1], "damping_ratios": [
             {"mode": 1, "value": 0.01}, {"mode": 2, "value": 0.5, "weight": 2e9}]}, P_KP)
     assert err.value.field == "targets.damping_ratios[1]"
+    # a residual that overflows to inf is refused as well, without a floating-point warning
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [{"mode": 1, "value": w1 * 1e-10, "weight": 1e300}]}, P_KP)
+    assert err.value.field == "targets.natural_frequencies_rad_s[0]" and "inf" in err.value.detail
     # ... and one just under the limit is accepted: (q0 - v) / v = 0.5e8
     res = calibrate(rig, {"natural_frequencies_rad_s": [w1, {"mode": 2, "value": _w(rig, {}, 2) / 5e7,
                                                              "weight": 1e-8}]}, P_KP)
