@@ -360,3 +360,19 @@ def test_confounded_parameters_are_named_largest_first(rig: RigDescription) -> N
             {"path": "actuators[0].ks_N_per_m", "lower": 0.0, "upper": 4e4},
         ])
     assert "tell actuators[0].ks_N_per_m and actuators[0].kp_N_per_m apart" in err.value.detail
+
+
+def test_last_mode_is_a_target_and_point_fields_count_only_points(rig: RigDescription) -> None:
+    base = build_rig(rig)
+    n = len(base.modes)
+    res = calibrate(rig, {"natural_frequencies_rad_s": [{"mode": n, "value": base.modes[-1].omega_n_rad_s}]}, P_KP)
+    assert res.matched_modes[0][0] == n
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [{"mode": n + 1, "value": 1e3}]}, P_KP)
+    assert err.value.field == "targets[0].mode"
+    w = [_w(rig, {}, 1), _w(rig, {}, 2)]
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": w, "mode_shape_points": [
+            {"mode": 1, "position": {"node": 2}, "value": 0.1},
+            {"mode": 1, "position": {"node": 99}, "value": 0.1}]}, P_KP)
+    assert err.value.field == "targets.mode_shape_points[1].position.node"
