@@ -148,3 +148,54 @@ def test_evidence_lists_each_level() -> None:
     assert ("mode 1 (first bending, 300 rad/s in the model) changes with the excitation level: "
             "omega_rad_s 300 at level 0.5, 290 at level 2 (decreasing)") in ev
     assert "the rig behaves nonlinearly" in ev
+
+
+@pytest.mark.parametrize(("lv", "wmean", "zrel", "quantity"), [
+    ([0.0, 3.0], 300.0, 5.0, "omega_rad_s"),    # a spread of 3 levels: relative changes over the spread
+    ([0.0, 3.0], 300.0, 20.0, "zeta"),
+    ([0.0, 1.0], 300.0, 10.5, "zeta"),
+    ([0.0, 1.0], 0.5, 8.0, "omega_rad_s"),      # a mode below 1 rad/s: relative to its own frequency
+])
+def test_the_relative_change_over_the_level_spread_decides(lv, wmean, zrel, quantity) -> None:
+    """omega changes by 1 % of its mean over the levels, zeta by zrel %: zeta wins above 10 %."""
+    lv = np.array(lv)
+    w = wmean * np.array([1.0 - 0.005, 1.0 + 0.005])
+    z = 0.02 * np.array([1.0 + 0.005 * zrel, 1.0 - 0.005 * zrel])
+    q, slope = nonlinear._trend(lv, w, z)
+    assert q == quantity
+    assert slope == pytest.approx(np.polyfit(lv, z if quantity == "zeta" else w, 1)[0], rel=1e-10)
+
+
+@pytest.mark.parametrize(("w", "trend"), [([300.0, 300.5], "increasing"), ([300.0, 300.0], "decreasing")])
+def test_trend_name_is_increasing_only_for_a_positive_slope(w, trend) -> None:
+    th = [w[0], 0.02, w[1], 0.02]
+    p = KINDS["nonlinearity"].parameters(effect(th, (0.0, 1.0)), np.array(th))
+    assert p["trend"] == trend and p["slope_per_unit_level"] == pytest.approx(w[1] - w[0], abs=1e-12)
+
+
+def test_parameters_without_a_mode_name() -> None:
+    eff = effect([W0, 0.02, W0, 0.02])
+    del eff.data["mode_name"]
+    assert KINDS["nonlinearity"].parameters(eff, np.array(eff.theta))["mode"] == ""
+
+
+def test_confidence_of_two_close_levels_has_a_slope() -> None:
+    """Levels 1 and 1.5: the slope is (v2 - v1) / 0.5, its variance (C11 + C22 - 2 C12) / 0.25."""
+    th = np.array([300.0, 0.02, 299.0, 0.02])
+    cov = np.diag([4.0, 1e-6, 9.0, 1e-6])
+    cov[0, 2] = cov[2, 0] = 1.0
+    out = KINDS["nonlinearity"].confidence_from_cov(effect(th, (1.0, 1.5)), cov)
+    assert out["slope_per_unit_level"]["std"] == pytest.approx(np.sqrt((4.0 + 9.0 - 2.0) / 0.25), rel=1e-12)
+
+
+@pytest.mark.parametrize(("th", "bad"), [([W0, 0.02, 0.5 * W0, 0.02], None), ([2.0 * W0, 0.02, W0, 0.02], None),
+                                         ([W0, 0.02, W0, 0.51], "a level's damping exceeds 0.5")])
+def test_plausibility_at_the_bounds_and_the_last_levels_damping(th, bad) -> None:
+    assert th[2] / W0 in (0.5, 1.0) and th[0] / W0 in (1.0, 2.0)  # the premise: exact ratios
+    msg = KINDS["nonlinearity"].plausibility(effect(th), two_level_shared())
+    assert msg is None if bad is None else msg == bad
+
+
+def test_plausibility_message_of_a_moved_mode() -> None:
+    msg = KINDS["nonlinearity"].plausibility(effect([W0, 0.02, 0.4 * W0, 0.02]), two_level_shared())
+    assert msg == "a level moves the mode by more than a factor 2"
