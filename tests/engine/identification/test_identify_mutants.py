@@ -206,3 +206,30 @@ def test_magnitude_range() -> None:
         with pytest.raises(InvalidParameterError) as err:
             check_magnitudes(FrequencyData(W, (("y", "u"),), scale * G))
         assert err.value.field == "channels"
+
+
+def test_fit_dict_carries_every_field_of_the_report() -> None:
+    res = identify(data(std=True), 2)
+    d = res.fit_dict()
+    fit = res.fit.to_dict()
+    assert set(d) == {"order", "nrmse", "fit_percent", "db_rms", "phase_rms_deg", "per_channel", "poles",
+                      "n_params", "n_data", "aic", "bic", "chi2_per_dof", "iterations", "converged", "weighting",
+                      "noise_level", "noise", "warnings", "state_form", "relative_degree", "band_rad_s",
+                      "criterion", "candidates", "units", "units_check"}
+    for key in ("nrmse", "fit_percent", "db_rms", "phase_rms_deg", "per_channel", "n_data", "chi2_per_dof"):
+        assert d[key] == fit[key], key
+    assert d["n_data"] == 2 * W.size and d["noise"] == res.noise.to_dict()
+    assert d["units"] == dict(res.model.units) and isinstance(d["units_check"], dict)
+    assert res.to_dict() == {"model": res.model.to_dict(), "fit": d}
+
+
+def test_measured_output_form_of_nearly_dependent_outputs_is_refused() -> None:
+    # y2 = y1 + 1e-12 dy1 / omega_n: the two outputs hardly tell the two states apart
+    sys = one_mode()
+    C = np.array([[1.0, 0.0], [1.0, 1e-12 / WN]])
+    two = StateSpace.from_arrays(sys.A, sys.B, C, inputs=["u"], outputs=["y1", "y2"])
+    G = frequency_response(two, W).reshape(2, -1)
+    fd = FrequencyData(W, (("y1", "u"), ("y2", "u")), G, std=1e-9 * np.abs(G).max() * np.ones(G.shape))
+    with pytest.raises(InvalidParameterError) as err:
+        identify(fd, 2, state_form="measured_outputs")
+    assert err.value.field == "state_form" and "not invertible" in err.value.detail
