@@ -164,3 +164,39 @@ def test_realisation_with_unit_ratios_and_the_model_pole_is_the_model() -> None:
     lam, V = np.linalg.eig(A)
     k = int(np.argmin(np.abs(lam - LAM)))
     assert np.abs(Cn @ V[:, k]).max() < 1e-10 * np.abs(C @ V[:, k]).max()
+
+
+def test_parameters_without_a_mode_name() -> None:
+    eff = effect([W0, Z0, 1, 1, 1])
+    del eff.data["mode_name"]
+    assert KINDS["mode_participation"].parameters(eff, np.array(eff.theta))["mode"] == ""
+
+
+def test_confidence_of_three_inputs_follows_theta_order() -> None:
+    th = [W0, Z0, 1.0, 1.0, 1.1, 1.2]  # gauge u2: theta holds alpha u1 (index 4), alpha u3 (index 5)
+    cov = np.diag([1.0, 1.0, 1.0, 1.0, 0.04, 0.09])
+    out = KINDS["mode_participation"].confidence_from_cov(effect(th, gauge=1, m=3), cov)
+    assert [list(d) for d in out["input_participation"]] == [["u1"], ["u3"]]
+    assert out["input_participation"][0]["u1"]["std"] == pytest.approx(0.2, rel=1e-12)
+    assert out["input_participation"][1]["u3"]["std"] == pytest.approx(0.3, rel=1e-12)
+    assert out["input_participation"][1]["u3"]["ci95_high"] == pytest.approx(1.2 + 1.96 * 0.3, rel=1e-12)
+
+
+def test_realisation_leaves_an_input_outside_the_effect_at_its_model_participation() -> None:
+    """The model has a third input the measurement lacks: the moved mode keeps its residue there."""
+    rng = np.random.default_rng(9)
+    A = np.zeros((4, 4))
+    A[:2, :2] = _block(120.0, 0.05)
+    A[2:, 2:] = _block(W0, Z0)
+    B = rng.standard_normal((4, 3))
+    C = rng.standard_normal((2, 4))
+    lam, R = _mode_residue(A[2:, 2:], B[2:], C[:, 2:])
+    th = (W0, Z0, 1.3, 0.7, 1.6)
+    eff = Effect("mode_participation", {"mode_index": 2}, th, {
+        "lam": lam, "p": 2, "m": 2, "gauge": 0, "outputs": ("y1", "y2"), "inputs": ("u1", "u2")})
+    Cn, Am, Bm, Cm = participation.realise(A, B, C, ("y1", "y2"), ("u1", "u2", "u3"), eff)
+    s = 1j * OMEGA
+    got = _resp(A, B, Cn, s) + _resp(Am, Bm, Cm, s)
+    scale = np.outer([1.3, 0.7], [1.0, 1.6, 1.0])
+    want = _resp(A[:2, :2], B[:2], C[:, :2], s) + np.array([pair(scale * R, lam, si) for si in s])
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-10 * np.abs(want).max())
