@@ -376,3 +376,11 @@ def test_last_mode_is_a_target_and_point_fields_count_only_points(rig: RigDescri
             {"mode": 1, "position": {"node": 2}, "value": 0.1},
             {"mode": 1, "position": {"node": 99}, "value": 0.1}]}, P_KP)
     assert err.value.field == "targets.mode_shape_points[1].position.node"
+
+
+def test_plain_targets_have_unit_weight_and_any_positive_frequency_is_a_target(rig: RigDescription) -> None:
+    res = calibrate(rig, {"natural_frequencies_rad_s": [0.5], "damping_ratios": [0.02]}, P_KP)
+    assert [r.target.weight for r in res.residuals] == [1.0, 1.0]
+    assert [r.target.mode for r in res.residuals] == [1, 1]
+    # 0.5 rad/s is far below the reach of k_p: the fit ends on the lower bound
+    assert res.parameters[0].value == pytest.approx(2.5e4, rel=1e-9) and res.parameters[0].at_bound
