@@ -233,3 +233,45 @@ def test_measured_output_form_of_nearly_dependent_outputs_is_refused() -> None:
     with pytest.raises(InvalidParameterError) as err:
         identify(fd, 2, state_form="measured_outputs")
     assert err.value.field == "state_form" and "not invertible" in err.value.detail
+
+
+def two_modes(wn2: float, zeta2: float, amp2: float) -> StateSpace:
+    A = np.zeros((4, 4))
+    for k, (wn, z) in enumerate(((WN, ZETA), (wn2, zeta2))):
+        A[2 * k, 2 * k + 1], A[2 * k + 1, 2 * k], A[2 * k + 1, 2 * k + 1] = 1.0, -wn**2, -2 * z * wn
+    B = np.array([[0.0], [1.0], [0.0], [1.0]])
+    C = np.array([[1.0, 0.0, amp2, 0.0]])
+    return StateSpace.from_arrays(A, B, C, inputs=["u"], outputs=["y"])
+
+
+def _light(res: Any) -> list[tuple[float, float]]:
+    import re
+
+    out = []
+    for t in res.warnings:
+        m = re.search(r"lightly damped mode near ([0-9.e+]+) rad/s \(zeta about ([0-9.e+-]+)\)", t)
+        if m:
+            out.append((float(m.group(1)), float(m.group(2))))
+    return out
+
+
+def test_a_light_mode_left_out_is_named_at_its_frequency() -> None:
+    w = np.linspace(100.0, 400.0, 400)
+    fd = data(level=1e-4, std=True, w=w, sys=two_modes(310.0, 0.004, 0.1))
+    res = identify(fd, 2)
+    assert any("times the noise level" in t for t in res.warnings)
+    # the residual also holds the order-2 fit's own compromise near 204 rad/s; the left-out mode is named
+    near = [(a, z) for a, z in _light(res) if abs(a - 310.0) < 30.0]
+    assert len(near) == 1
+    wn, z = near[0]
+    assert wn == pytest.approx(310.0, rel=2e-3) and z == pytest.approx(0.004, rel=0.2)
+    assert pair(res)["omega_n_rad_s"] == pytest.approx(WN, rel=1e-2)
+
+
+def test_a_heavily_damped_or_out_of_band_residual_is_not_a_light_mode() -> None:
+    w = np.linspace(100.0, 400.0, 400)
+    for wn2, z2 in ((300.0, 0.3), (480.0, 0.01)):
+        fd = data(level=1e-4, std=True, w=w, sys=two_modes(wn2, z2, 0.3))
+        res = identify(fd, 2)
+        assert any("times the noise level" in t for t in res.warnings), (wn2, z2)
+        assert [a for a, _ in _light(res) if abs(a - wn2) < 0.2 * wn2] == [], (wn2, z2, res.warnings)
