@@ -384,3 +384,15 @@ def test_plain_targets_have_unit_weight_and_any_positive_frequency_is_a_target(r
     assert [r.target.mode for r in res.residuals] == [1, 1]
     # 0.5 rad/s is far below the reach of k_p: the fit ends on the lower bound
     assert res.parameters[0].value == pytest.approx(2.5e4, rel=1e-9) and res.parameters[0].at_bound
+
+
+def test_parameters_that_change_no_target(rig: RigDescription) -> None:
+    # a sensor's position changes no mode: alone it is fitted to itself, two such are refused
+    w = [_w(rig, {}, 1), _w(rig, {}, 2)]
+    s0 = {"path": "sensors[0].position.distance_m", "lower": 0.05, "upper": 0.2}
+    s1 = {"path": "sensors[2].position.distance_m", "lower": 0.05, "upper": 0.2}
+    res = calibrate(rig, {"natural_frequencies_rad_s": w}, [s0])
+    assert res.parameters[0].value == 0.13 and res.parameters[0].sensitivities == (0.0, 0.0)
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": w}, [s0, s1])
+    assert err.value.field == "parameters" and "none of the parameters" in err.value.detail
