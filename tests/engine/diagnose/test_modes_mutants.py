@@ -282,3 +282,145 @@ def test_candidate_modes_order_and_limit() -> None:
     order = sorted(range(3), key=lambda i: -vis[i])
     assert modes.candidate_modes(sh, md) == [(i, 2 * i) for i in order]
     assert modes.candidate_modes(sh, md, limit=2) == [(i, 2 * i) for i in order[:2]]
+
+
+def test_unpack_with_three_inputs() -> None:
+    th = np.array([420.0, 0.03, 1.0, 2.0, 0.0, 0.0, 0.1, 0.2, 0.3, 0.4])  # b others: Re (2), Im (2)
+    eff = Effect("unmodeled_mode", {}, tuple(th), {"p": 2, "m": 3, "gauge": 1})
+    _, _, _, b = modes._unpack(eff, th)
+    np.testing.assert_array_equal(b, [0.1 + 0.3j, 1.0, 0.2 + 0.4j])
+
+
+def test_shift_effect_kind_and_keys() -> None:
+    sh = flat(OMEGA)
+    eff = modes.mode_shift_effect(sh, modal(modes.pole(W0, Z0), LEFT, RIGHT), 0, 0)
+    assert eff.kind == "mode_shift" and eff.target == {"mode_index": 0}
+    assert eff.data["omega_model_rad_s"] == pytest.approx(W0, rel=1e-14)
+    assert KINDS[eff.kind].bounds(eff, sh)[1][0] == pytest.approx(3 * W0, rel=1e-14)
+
+
+def _shifted(w, z, chans=None):
+    sh0 = flat(OMEGA)
+    lam = modes.pole(W0, Z0)
+    md = modal(lam, 50.0 * LEFT, 50.0 * RIGHT)
+    R = modes.mode_residue_points(sh0, md, 0)
+    d = pair(R, modes.pole(w, z), sh0.s) - pair(R, lam, sh0.s)
+    if chans is not None:
+        d = np.where(np.isin(sh0.chan_idx, chans), d, 0.0)
+    return sh0, md, sh0.G0 + d
+
+
+@pytest.mark.parametrize("f", [0.25, 0.5, 1.0, 4.0])
+def test_shift_scan_damping_factors(f: float) -> None:
+    w = W0 * np.exp(np.linspace(-0.25, 0.25, 51)[10])
+    sh0, md, Gm = _shifted(w, f * Z0)
+    eff = modes.propose_mode_shift(flat(OMEGA, Gm=Gm), Parts.identity(sh0.n), md, 0, 0)
+    assert eff.theta == pytest.approx((w, f * Z0), rel=1e-12)
+
+
+def test_shift_scan_on_the_masked_points_only() -> None:
+    w = W0 * np.exp(np.linspace(-0.25, 0.25, 51)[40])
+    sh0, md, Gm = _shifted(w, 0.5 * Z0, chans=[1])
+    sh = flat(OMEGA, Gm=Gm)
+    eff = modes.propose_mode_shift(sh, Parts.identity(sh0.n), md, 0, 0, sh.chan_idx == 1)
+    assert eff.theta == pytest.approx((w, 0.5 * Z0), rel=1e-12)
+
+
+def test_shift_scan_damping_floor() -> None:
+    """An undamped model mode starts from zeta 1e-5; the scan's damping never goes below it."""
+    sh0 = flat(OMEGA)
+    lam = complex(0.0, W0)
+    md = modal(lam, 50.0 * LEFT, 50.0 * RIGHT)
+    R = modes.mode_residue_points(sh0, md, 0)
+    Gm = sh0.G0 + pair(R, modes.pole(W0, 2.5e-6), sh0.s) - pair(R, lam, sh0.s)
+    eff = modes.propose_mode_shift(flat(OMEGA, Gm=Gm), Parts.identity(sh0.n), md, 0, 0)
+    assert eff.theta[1] == 1e-5
+
+
+def test_shift_scan_takes_the_least_chi_square_point() -> None:
+    """Channels 0 and 3 have the mode at two different scan points; the noise ratio decides, the
+    chi-square is computed here directly over the 51 x 5 scan."""
+    grid_w = W0 * np.exp(np.linspace(-0.25, 0.25, 51))
+    sh0, md, G1 = _shifted(grid_w[12], 2 * Z0, chans=[0])
+    _, _, G2 = _shifted(grid_w[38], 0.5 * Z0, chans=[3])
+    Gm = np.where(sh0.chan_idx == 0, G1, G2)
+    R = modes.mode_residue_points(sh0, md, 0)
+    base = Gm - (sh0.G0 - pair(R, md["lam"][0], sh0.s))
+    picked = set()
+    for ratio in np.geomspace(0.05, 20.0, 13):
+        sig = np.abs(sh0.G0) * np.where(sh0.chan_idx == 0, 1.0, ratio) * np.geomspace(0.3, 3.0, sh0.n)
+        best, cands = np.inf, None
+        for w in grid_w:
+            for z in Z0 * np.array([0.25, 0.5, 1.0, 2.0, 4.0]):
+                chi = np.sum(np.abs((base - pair(R, modes.pole(w, z), sh0.s)) / sig) ** 2)
+                if chi < best:
+                    best, cands = chi, (w, z)
+        eff = modes.propose_mode_shift(flat(OMEGA, Gm=Gm, sigma=sig), Parts.identity(sh0.n), md, 0, 0)
+        assert eff.theta == pytest.approx(cands, rel=1e-12)
+        picked.add(cands)
+    assert len(picked) >= 2  # the premise
+
+
+def test_candidate_modes_default_limit_is_eight_and_out_of_band_modes_are_skipped() -> None:
+    sh = flat(OMEGA, sigma=np.full(4 * OMEGA.size, 2.0))
+    ws = [50.0] + list(np.linspace(150.0, 900.0, 9))  # the first lies below the widened band
+    lam = np.array([v for w in ws for v in (modes.pole(w, 0.02), np.conj(modes.pole(w, 0.02)))])
+    sizes = [1e3] + [10.0 * (k + 1) for k in range(9)]
+    left = np.column_stack([v for s_ in sizes for v in (s_ * LEFT, s_ * np.conj(LEFT))])
+    right = np.vstack([RIGHT, np.conj(RIGHT)] * len(ws))
+    md = {"lam": lam, "left": left, "right": right, "modes": list(range(0, 2 * len(ws), 2))}
+    got = modes.candidate_modes(sh, md)
+    vis = {i: sizes[i] / (0.02 * ws[i]) for i in range(1, len(ws))}
+    order = sorted(vis, key=lambda i: -vis[i])
+    assert got == [(i, 2 * i) for i in order[:8]]
+
+
+def test_candidate_modes_threshold_scales_with_the_noise() -> None:
+    sh = flat(OMEGA, sigma=np.full(4 * OMEGA.size, 2.0))
+    lam = modes.pole(W0, Z0)
+    peak = np.abs(np.outer(LEFT, RIGHT)).max() / abs(lam.real)
+    assert modes.candidate_modes(sh, modal(lam, 6.1 / peak * LEFT, RIGHT)) == [(0, 0)]
+    assert modes.candidate_modes(sh, modal(lam, 5.9 / peak * LEFT, RIGHT)) == []
+
+
+def test_channel_residues_with_a_tiny_normal_matrix() -> None:
+    """Noise 1e6 times the response: the 2 x 2 determinant is far below 1, the solve still exact."""
+    sh0 = flat(OMEGA)
+    sh = flat(OMEGA, sigma=1e6 * np.abs(sh0.G0))
+    lam = complex(-6.0, 299.0)
+    b1, b2 = modes._mode_basis(sh, Parts.identity(sh.n), lam)
+    want = np.array([2.0 - 1.0j, 0.5j, -3.0, 1.0 + 1.0j])
+    R = want.real[sh.chan_idx] * b1 + want.imag[sh.chan_idx] * b2
+    Rk, chi = modes._channel_residues(sh, R, b1, b2)
+    np.testing.assert_allclose(Rk, want, rtol=1e-9)
+
+
+def _partial(channels, outputs=("y1", "y2"), inputs=("u1", "u2")):
+    import dataclasses
+    return dataclasses.replace(flat(OMEGA), channels=tuple(channels), outputs=outputs, inputs=inputs)
+
+
+def test_rank_one_from_three_of_four_entries() -> None:
+    c = np.array([2.0 - 1.0j, 0.5 + 3.0j])
+    b = np.array([0.3 + 0.1j, -1.5 + 0.5j])
+    chans = CHANNELS[:3]
+    sh = _partial(chans)
+    Rk = np.array([c[sh.outputs.index(o)] * b[sh.inputs.index(i)] for o, i in chans])
+    cc, bb, g = modes._rank_one(sh, Rk)
+    M = np.outer(cc, bb)
+    for o, i in chans:
+        k, j = sh.outputs.index(o), sh.inputs.index(i)
+        assert M[k, j] == pytest.approx(c[k] * b[j], rel=1e-4)  # 20 alternating steps, not to rounding
+    assert g == 1 and bb[1] == 1.0
+
+
+def test_rank_one_of_small_residues_with_an_unmeasured_output_and_input() -> None:
+    """Residues of order 1e-3; an output and an input of the model with no measured channel get 0."""
+    c = 1e-3 * np.array([2.0 - 1.0j, 0.5 + 3.0j, 0.0])
+    b = 1e-2 * np.array([0.3 + 0.1j, -1.5 + 0.5j, 0.0])
+    sh = _partial(CHANNELS, outputs=("y1", "y2", "y3"), inputs=("u1", "u2", "u3"))
+    Rk = np.array([c[sh.outputs.index(o)] * b[sh.inputs.index(i)] for o, i in CHANNELS])
+    cc, bb, g = modes._rank_one(sh, Rk)
+    assert g == 1 and cc[2] == 0 and bb[2] == 0
+    np.testing.assert_allclose(bb[:2], b[:2] / b[1], rtol=1e-9)
+    np.testing.assert_allclose(cc[:2], c[:2] * b[1], rtol=1e-9)
