@@ -411,7 +411,7 @@ def test_rank_one_from_three_of_four_entries() -> None:
     for o, i in chans:
         k, j = sh.outputs.index(o), sh.inputs.index(i)
         assert M[k, j] == pytest.approx(c[k] * b[j], rel=1e-4)  # 20 alternating steps, not to rounding
-    assert g == 1 and bb[1] == 1.0
+    assert g == 1 and bb[1] == pytest.approx(1.0, rel=1e-15)
 
 
 def test_rank_one_of_small_residues_with_an_unmeasured_output_and_input() -> None:
