@@ -419,11 +419,17 @@ def _sweep(tracker: _Tracker, gains: FloatArray, max_depth: int = 7, max_inserte
     for k_next in gains[1:]:
         stack = [float(k_next)]
         k_cur = out_g[-1]
+        width = float(k_next) - k_cur
         depth_of = {float(k_next): 0}
         while stack:
             target = stack[-1]
             s_new, t_new, ok = tracker.step(s, t, k_cur, target)
-            depth = depth_of[target]
+            # the depth of a step is that of its width, w / 2**depth of the gain interval w: a target
+            # retried from an accepted midpoint is as deep as the midpoint (else a target that fails
+            # from every nearby gain restarts at depth 0 after each midpoint and halves until the
+            # floating-point midpoints run out: 12,468 gains, 18 s, for one interval of a 3-state locus)
+            span = target - k_cur
+            depth = max(depth_of[target], int(np.floor(np.log2(width / span))) if 0.0 < span < width else 0)
             if not ok and depth < max_depth and len(out_g) + len(stack) < limit:
                 mid = 0.5 * (k_cur + target)
                 if mid != k_cur and mid != target:

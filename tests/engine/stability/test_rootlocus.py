@@ -155,3 +155,19 @@ def test_rig_1000_gain_sweep_agrees_with_eig(seed_rig) -> None:
     # pole at high K_D, so the largest relative error is allowed 1e-7, as above
     assert L.direct_check_tolerance_ratio <= 1.0
     assert L.direct_check_max_rel_error <= 1e-7
+
+
+@pytest.mark.parametrize("gains", [[1.9, 2.0], [0.0, 1.0, 2.0]])
+def test_a_gain_where_a_branch_meets_a_cancelled_pole_is_reached_by_bounded_halving(gains: list[float]) -> None:
+    """(s+1)(s+2)(s+3) with the zero of c = [3, 1, 0] at -3: at K = 2 one branch meets the
+    cancelled pole -3 and another reaches 0 (det(sI - A0 - 2 b c) = (s+3)^2 s). Continuation
+    fails from every gain near 2; the halving must stop at the depth limit and fall back to a
+    dense eig (it restarted at depth 0 after each accepted midpoint: 12,468 gains for [1.9, 2])."""
+    A0 = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-6.0, -11.0, -6.0]])
+    b, c = np.array([0.0, 0.0, 1.0]), np.array([3.0, 1.0, 0.0])
+    rl = affine_root_locus(A0, np.outer(b, c), gains)
+    assert rl.gains.size < 200  # 2**7 leaves per interval at most, and far fewer here
+    np.testing.assert_allclose(rl.gains[-1], 2.0)
+    got = np.sort_complex(rl.poles[-1])
+    np.testing.assert_allclose(got.real, [-3.0, -3.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(got.imag, 0.0, atol=1e-6)
