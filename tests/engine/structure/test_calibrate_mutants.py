@@ -366,7 +366,7 @@ def test_last_mode_is_a_target_and_point_fields_count_only_points(rig: RigDescri
     base = build_rig(rig)
     n = len(base.modes)
     res = calibrate(rig, {"natural_frequencies_rad_s": [{"mode": n, "value": base.modes[-1].omega_n_rad_s}]}, P_KP)
-    assert res.matched_modes[0][0] == n
+    assert res.matched_modes[0][0] == n and res.residuals[0].target.weight == 1.0  # the default weight
     with pytest.raises(InvalidParameterError) as err:
         calibrate(rig, {"natural_frequencies_rad_s": [{"mode": n + 1, "value": 1e3}]}, P_KP)
     assert err.value.field == "targets[0].mode"
