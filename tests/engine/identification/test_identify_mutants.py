@@ -275,3 +275,23 @@ def test_a_heavily_damped_or_out_of_band_residual_is_not_a_light_mode() -> None:
         res = identify(fd, 2)
         assert any("times the noise level" in t for t in res.warnings), (wn2, z2)
         assert [a for a, _ in _light(res) if abs(a - wn2) < 0.2 * wn2] == [], (wn2, z2, res.warnings)
+
+
+@pytest.mark.parametrize("criterion", ["bic", "aic"])
+def test_auto_order_keeps_the_lowest_criterion_and_stops_past_the_noise_floor(criterion: str) -> None:
+    fd = data(std=True, seed=5)
+    res = identify(fd, "auto", max_order=8, criterion=criterion)  # type: ignore[arg-type]
+    orders = [c.order for c in res.candidates]
+    # order 2 meets the noise (chi2/dof about 1); three orders past it without a lower criterion end the search
+    assert res.order == 2 and orders == [1, 2, 3, 4, 5]
+    for c in res.candidates:
+        one = identify(fd, c.order)
+        assert c.n_params == one.n_params and c.converged == one.converged
+        np.testing.assert_allclose([c.aic, c.bic], [one.aic, one.bic], rtol=1e-6)
+        np.testing.assert_allclose([c.nrmse, c.chi2_per_dof], [one.fit.nrmse, one.fit.chi2_per_dof], rtol=1e-6)
+    crit = [getattr(c, criterion) for c in res.candidates]
+    assert crit[1] == min(crit) and res.candidates[1].chi2_per_dof < 1.3
+    assert res.fit_dict()["candidates"] == [c.to_dict() for c in res.candidates]
+    # max_order is the last order tried
+    short = identify(fd, "auto", max_order=2, criterion=criterion)  # type: ignore[arg-type]
+    assert [c.order for c in short.candidates] == [1, 2] and short.order == 2
