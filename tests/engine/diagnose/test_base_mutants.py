@@ -149,3 +149,53 @@ def test_public_confidence_of_a_large_parameter_and_a_structured_kind() -> None:
                 {"levels": [1.0, 2.0], "omega_model_rad_s": 300.0})
     out = base.public_confidence(nl, np.diag([1.0, 0.0, 4.0, 0.0]), scale=9.0)
     assert out["per_level"][1]["omega_rad_s"]["std"] == pytest.approx(6.0, rel=1e-12)
+
+
+def test_fit_of_three_free_effects_splits_the_parameters() -> None:
+    sh0 = flat(OMEGA)
+    Gm = np.where(sh0.in_idx == 0, 1.2, 0.7) * np.exp(-sh0.s * 1e-3) * sh0.G0
+    free = [Effect("input_gain", {"input": "u1"}, (1.0,)), Effect("input_gain", {"input": "u2"}, (1.0,)),
+            Effect("time_delay", {}, (0.9e-3,))]
+    fit = base.fit_effects(free, [], flat(OMEGA, Gm=Gm))
+    assert [e.theta[0] for e in fit.effects] == pytest.approx([1.2, 0.7, 1e-3], rel=1e-8)
+    assert isinstance(fit.message, str) and fit.message not in ("", "None")
+
+
+def test_fit_stops_at_the_bound_and_accepts_a_start_outside_it() -> None:
+    """A delay of 0.08 s lies beyond the search limit 0.05 s: the fit ends on the limit; a start
+    outside the bounds is brought inside first."""
+    sh0 = flat(np.geomspace(1.0, 40.0, 30))
+    sh = flat(np.geomspace(1.0, 40.0, 30), Gm=np.exp(-sh0.s * 0.08) * sh0.G0)
+    fit = base.fit_effects([Effect("time_delay", {}, (0.04,))], [], sh)
+    assert fit.effects[0].theta[0] == pytest.approx(0.05, abs=1e-6)
+    for start, tau in ((0.06, 0.049), (-0.06, -0.049)):
+        sh = flat(OMEGA, Gm=np.exp(-flat(OMEGA).s * tau) * flat(OMEGA).G0)
+        fit = base.fit_effects([Effect("time_delay", {}, (start,))], [], sh)
+        assert fit.effects[0].theta[0] == pytest.approx(tau, rel=1e-8)
+
+
+def test_fit_uses_each_kinds_own_bounds() -> None:
+    """A lag's bounds come from the measured band, a mode shift's from its effect's model mode."""
+    sh0 = flat(OMEGA)
+    on = sh0.in_idx == 0
+    Gm = np.where(on, 1 / (1 + sh0.s / 150.0), 1.0) * sh0.G0
+    fit = base.fit_effects([Effect("actuator_lag", {"input": "u1"}, (np.log(100.0),))], [], flat(OMEGA, Gm=Gm))
+    assert np.exp(fit.effects[0].theta[0]) == pytest.approx(150.0, rel=1e-7)
+    lam = complex(-6.0, 300.0 * np.sqrt(1 - 0.02**2))
+    R = 1e-2 * sh0.G0
+    new = complex(-0.03 * 320.0, 320.0 * np.sqrt(1 - 0.03**2))
+    pair = lambda r, p: r / (sh0.s - p) + np.conj(r) / (sh0.s - np.conj(p))  # noqa: E731
+    sh = flat(OMEGA, Gm=sh0.G0 + pair(R, new) - pair(R, lam))
+    eff = Effect("mode_shift", {"mode_index": 0}, (310.0, 0.025),
+                 {"Rpt": R, "lam": lam, "omega_model_rad_s": 300.0, "zeta_model": 0.02})
+    fit = base.fit_effects([eff], [], sh)
+    assert fit.effects[0].theta == pytest.approx((320.0, 0.03), rel=1e-7)
+
+
+def test_public_confidence_leaves_out_parameters_that_do_not_move() -> None:
+    """A mode shift reports its model mode's frequency, damping and index: constants, no interval."""
+    eff = Effect("mode_shift", {"mode_index": 0}, (310.0, 0.025),
+                 {"Rpt": np.zeros(1), "lam": complex(-6.0, 300.0), "omega_model_rad_s": 300.0, "zeta_model": 0.02})
+    out = base.public_confidence(eff, np.diag([4.0, 1e-6]))
+    assert sorted(out) == ["omega_rad_s", "zeta"]
+    assert out["omega_rad_s"]["std"] == pytest.approx(2.0, rel=1e-6)
