@@ -396,3 +396,21 @@ def test_parameters_that_change_no_target(rig: RigDescription) -> None:
     with pytest.raises(InvalidParameterError) as err:
         calibrate(rig, {"natural_frequencies_rad_s": w}, [s0, s1])
     assert err.value.field == "parameters" and "none of the parameters" in err.value.detail
+
+
+def test_frf_estimated_noise_scales_by_the_reduced_chi_square(rig: RigDescription) -> None:
+    from app.engine.core.fdata import FrequencyData
+
+    fd = _measured(rig, {KD: 0.8}, 14)
+    bare = FrequencyData(fd.omega_rad_s, fd.channels, fd.response)  # no std column: the noise is estimated
+    res = calibrate_frf(rig, [bare], [{"path": KD, "lower": 0.5, "upper": 60.0}])  # a lower bound below 1 is fine
+    assert res.noise_source == "estimated"
+    dof = 2 * res.n_points - 1
+    assert res.noise_scale == pytest.approx(max(1.0, res.chi_square_after / dof), rel=1e-12)
+    assert res.n_points == 4 * W.size
+    d = res.to_dict()["frf_fit"]
+    assert d["chi_square_before"] == res.chi_square_before and d["chi_square_after"] == res.chi_square_after
+    assert d["n_points"] == res.n_points and d["noise_scale"] == res.noise_scale
+    assert d["correlation"] == {"parameters": [KD], "matrix": [[1.0]]} and d["confounded"] == []
+    assert res.to_dict()["message"] == res.message
+    np.testing.assert_allclose(res.values[0], 24.0, rtol=0.05)
