@@ -16,11 +16,14 @@ process's loaded libraries (``/proc/self/maps``), 0.6 ms a call measured here ag
 for a limit through the kept controller. ``threadpool_limits()`` builds a new one each time,
 which made the per-gain eigenvalue loop of the PD comparison of a 4-state synthesis spend
 10 of its 13 s in that scan (4077 calls). The controller is made at the first use, after
-numpy and scipy have loaded their BLAS libraries (both import theirs at import).
+numpy and scipy have loaded their BLAS libraries (both import theirs at import), and made
+again when modules were imported since (``len(sys.modules)`` changed): a library loaded later,
+e.g. the OpenBLAS of a cvxpy solver, would otherwise keep its own thread count.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -32,12 +35,14 @@ from threadpoolctl import ThreadpoolController
 LOOP_BLAS_THREADS = 1
 
 _controller: ThreadpoolController | None = None
+_modules_seen = -1
 
 
 def _blas_controller() -> ThreadpoolController:
-    """The process's one controller of its BLAS libraries (made at the first use)."""
-    global _controller
-    if _controller is None:
+    """The process's controller of its BLAS libraries (made again after new imports)."""
+    global _controller, _modules_seen
+    if _controller is None or len(sys.modules) != _modules_seen:
+        _modules_seen = len(sys.modules)
         _controller = ThreadpoolController()
     return _controller
 

@@ -54,15 +54,60 @@ def test_threadpoolctl_is_called_in_one_place_only() -> None:
     assert others == []
 
 
+
+def reference_limits(n: int) -> list[int]:
+    """What a fresh threadpoolctl scan and limit give every loaded BLAS (a single-threaded build stays at 1)."""
+    from threadpoolctl import threadpool_limits
+
+    limiter = threadpool_limits(limits=n, user_api="blas")
+    try:
+        return blas_limits()
+    finally:
+        limiter.restore_original_limits()
+
+
 def test_every_blas_library_follows_the_limit() -> None:
-    """numpy's and scipy's OpenBLAS both (the kept controller must know each library loaded)."""
+    """numpy's and scipy's OpenBLAS both, and any other loaded: as a fresh threadpoolctl limit sets them."""
     libs = [p for p in threadpool_info() if p.get("user_api") == "blas"]
     assert len({p["filepath"] for p in libs}) >= 2, "numpy and scipy each load their own OpenBLAS here"
+    want2, want1 = reference_limits(2), reference_limits(1)
+    assert want2.count(2) >= 2
     restore = limit_blas_threads(2)
     try:
-        assert blas_limits() == [2] * len(libs)
+        assert blas_limits() == want2
         with blas_threads():
-            assert blas_limits() == [1] * len(libs)
-        assert blas_limits() == [2] * len(libs)
+            assert blas_limits() == want1
+        assert blas_limits() == want2
     finally:
         restore()
+
+
+def test_a_blas_library_loaded_after_the_first_limit_follows_too() -> None:
+    """A library loaded after the engine's first limit (here by cvxpy's solvers; a fresh process) is limited too."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from threadpoolctl import threadpool_info, threadpool_limits\n"
+        "from app.engine.core.threads import blas_threads, limit_blas_threads\n"
+        "with blas_threads():\n"
+        "    pass\n"
+        "before = {p['filepath'] for p in threadpool_info() if p['user_api'] == 'blas'}\n"
+        "import cvxpy  # noqa: F401\n"
+        "import ctypes, numpy.linalg  # noqa: F401\n"
+        "after = {p['filepath'] for p in threadpool_info() if p['user_api'] == 'blas'}\n"
+        "assert after > before, (after, before)\n"
+        "def counts():\n"
+        "    return {p['filepath']: p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas'}\n"
+        "ref = threadpool_limits(limits=2, user_api='blas'); want = counts(); ref.restore_original_limits()\n"
+        "restore = limit_blas_threads(2)\n"
+        "assert counts() == want, (counts(), want)\n"
+        "restore()\n"
+        "from app.engine.core import threads\n"  # the late library is a one-thread build: check it is known
+        "known = {p['filepath'] for p in threads._blas_controller().info() if p['user_api'] == 'blas'}\n"
+        "assert known == after, (known, after)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
