@@ -270,10 +270,7 @@ def _with_modes(base: StateSpace, real: Sequence[Effect], sh: Shared) -> tuple[M
         from app.engine.diagnose.participation import realise
 
         C, Am, Bm, Cm = realise(A, B, C, base.outputs, base.inputs, e)
-        n = A.shape[0]
-        A = np.block([[A, np.zeros((n, 2))], [np.zeros((2, n)), Am]])
-        B = np.vstack([B, Bm])
-        C = np.hstack([C, Cm])
+        A, B, C = _append_block(A, B, C, Am, Bm, Cm)
         n_modes += 1
         states += [f"mode{n_modes}_re", f"mode{n_modes}_im"]
     for e in real:
@@ -292,13 +289,17 @@ def _with_modes(base: StateSpace, real: Sequence[Effect], sh: Shared) -> tuple[M
         Am = np.array([[lam_m.real, -lam_m.imag], [lam_m.imag, lam_m.real]])
         Bm = np.vstack([bm.real, bm.imag])
         Cm = np.column_stack([2.0 * cm.real, -2.0 * cm.imag])
-        n = A.shape[0]
-        A = np.block([[A, np.zeros((n, 2))], [np.zeros((2, n)), Am]])
-        B = np.vstack([B, Bm])
-        C = np.hstack([C, Cm])
+        A, B, C = _append_block(A, B, C, Am, Bm, Cm)
         n_modes += 1
         states += [f"mode{n_modes}_re", f"mode{n_modes}_im"]
     return (A, B, C, D), states
+
+
+def _append_block(A: FloatArray, B: FloatArray, C: FloatArray, Am: FloatArray, Bm: FloatArray,
+                  Cm: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """A with the block Am on its diagonal, B with Bm's rows below, C with Cm's columns right."""
+    n, k = A.shape[0], Am.shape[0]
+    return (np.block([[A, np.zeros((n, k))], [np.zeros((k, n)), Am]]), np.vstack([B, Bm]), np.hstack([C, Cm]))
 
 
 def _unique(names: list[str]) -> list[str]:
