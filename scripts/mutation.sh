@@ -7,7 +7,9 @@
 # mutants, counting timeouts as killed) and the surviving mutants with their diffs, and
 # leaves the copy's path for `mutmut show`. Not part of scripts/test.sh: it takes minutes
 # to an hour per module. The scores go in docs/testing.md.
-# Environment: MUTATION_CHILDREN (default: number of cores). The copy is kept (survivors.txt,
+# Environment: MUTATION_CHILDREN (default: number of cores); MUTATION_NAMES, space-separated
+# mutant-name globs (e.g. "app.engine.stability.rootlocus.x__sweep__mutmut_*") to run only
+# those mutants, so a large module can be run function by function in separate copies. The copy is kept (survivors.txt,
 # mutants/) for `mutmut show` and scripts/mutation_recheck.py; remove it when done.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -44,7 +46,8 @@ s = s.replace("[tool.mutmut]\n", "[tool.mutmut]\n" + extra, 1)
 p.write_text(s)
 PY
 echo "== mutmut on $module against ${tests[*]} (copy in $work)" >&2
-"$venv/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" >/dev/null 2>mutmut.log || true
+read -r -a names <<< "${MUTATION_NAMES:-}"
+"$venv/bin/mutmut" run --max-children "${MUTATION_CHILDREN:-$(nproc)}" "${names[@]}" >/dev/null 2>mutmut.log || true
 "$venv/bin/mutmut" results --all true > results.txt 2>/dev/null || "$venv/bin/mutmut" results > results.txt
 "$venv/bin/python" - <<'PY'
 import collections, pathlib, re
