@@ -38,6 +38,9 @@ def test_variable_counts_are_the_lmi_unknowns(n: int, nu: int, ny: int) -> None:
     # lqr: the Riccati's symmetric X only, with or without output feedback
     assert budget.lmi_variables(n, nu, ny, True, "lqr") == _sym(n)
     assert budget.lmi_variables(n, nu, ny, False, "lqr") == _sym(n)
+    # a count is an int (``-> int``, SynthesisCost.n_vars), not a float from true division
+    for of, method in ((False, "hinf"), (True, "hinf"), (False, "lqr")):
+        assert type(budget.lmi_variables(n, nu, ny, of, method)) is int
 
 
 SOLVES = {"hinf": 1.0, "h2": 1.0, "lqr": 0.5, "mixed": 3.0, "bmax": 20.0}
