@@ -118,7 +118,7 @@ def test_source_arrays_are_the_matrices_to_the_last_bit(nx: int, ny: int, nu: in
 
 
 @pytest.mark.parametrize("v", [0.0, -0.0, 1.0, -3.0, 2.0 ** 53, 1e300, -2.5e-310, 5e-324, 0.1, 1.0 / 3.0,
-                               123456789.0, 1e16, float(np.pi)])
+                               123456789.0, 1e16, 1e17, 1e22, -1e-20, float(np.pi)])
 def test_numbers_are_c_double_constants_that_round_trip(v: float) -> None:
     text = _num(v)
     assert float(text) == v and str(float(text)) == str(v)   # the same double (and sign of zero)
@@ -149,6 +149,22 @@ def test_header_documents_the_controller() -> None:
     assert "double x[1]; /* controller state (0 used) */" in hs and "#define S_NX 0\n" in hs
 
 
+@pytest.mark.parametrize("nx", [0, 1, 3])
+def test_state_storage_is_the_header_size(nx: int) -> None:
+    # the struct holds max(nx, 1) doubles; init and the step's buffer use exactly that many
+    ctrl = _controller(nx, 1, 1, names=False)
+    code = c_code(ctrl, "q")
+    size = max(nx, 1)
+    assert f"double x[{size}]; /* controller state ({nx} used) */" in code.header
+    assert f"for (i = 0; i < {size}; ++i) {{\n        state->x[i] = 0.0;" in code.source
+    assert f"double next[{size}];" in code.source
+
+
+def test_several_outputs_in_header() -> None:
+    h = c_code(_controller(1, 1, 3, names=False), "m").header
+    assert "Outputs: u[0] = u0, u[1] = u1, u[2] = u2\n" in h
+
+
 def test_zoh_method_in_header() -> None:
     dc = discretize([[-1.0]], [[1.0]], [[1.0]], [[0.0]], 0.01, "zoh")
     assert "discretised by zoh.\n" in c_code(dc).header
@@ -175,3 +191,4 @@ def test_other_prefixes_are_refused(prefix: str) -> None:
     with pytest.raises(InvalidParameterError) as exc:
         c_code(_controller(1, 1, 1, names=False), prefix)
     assert exc.value.field == "prefix"
+    assert "C identifier" in exc.value.detail and repr(prefix) in exc.value.detail
