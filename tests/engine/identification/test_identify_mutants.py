@@ -295,3 +295,502 @@ def test_auto_order_keeps_the_lowest_criterion_and_stops_past_the_noise_floor(cr
     # max_order is the last order tried
     short = identify(fd, "auto", max_order=2, criterion=criterion)  # type: ignore[arg-type]
     assert [c.order for c in short.candidates] == [1, 2] and short.order == 2
+
+
+# ------------------------------------------------------------------ the internals, on exact data
+# Small pole-residue models whose response is written down here (the partial fractions of the
+# module's docstring), so each internal step is checked against a closed form in milliseconds.
+
+from types import SimpleNamespace  # noqa: E402
+
+import scipy.special  # noqa: E402
+
+from app.engine.core.errors import NotConvergedError  # noqa: E402
+from app.engine.identification import identify as idm  # noqa: E402
+
+
+def pole_residue(s: np.ndarray, lam: np.ndarray, sig: np.ndarray, Bc: np.ndarray, Br: np.ndarray,
+                 Cc: np.ndarray, Cr: np.ndarray) -> np.ndarray:
+    """(p, m, F) response sum_k c_k b_k^T / (s - lam_k) + conj + sum_j r_j q_j^T / (s - sig_j)."""
+    G = np.zeros((Cc.shape[0] if lam.size else Cr.shape[0], Bc.shape[1] if lam.size else Br.shape[1], s.size),
+                 dtype=complex)
+    for k in range(lam.size):
+        R = np.outer(Cc[:, k], Bc[k])
+        G += R[:, :, None] / (s - lam[k]) + np.conj(R)[:, :, None] / (s - np.conj(lam[k]))
+    for j in range(sig.size):
+        G += np.outer(Cr[:, j], Br[j])[:, :, None] / (s - sig[j])
+    return G
+
+
+def ss_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """C (sI - A)^-1 B by a direct solve at each point, (p, m, F)."""
+    n = A.shape[0]
+    return np.stack([C @ np.linalg.solve(x * np.eye(n) - A, B) for x in s], axis=-1)
+
+
+LAM = np.array([-2.0 + 20.0j, -3.0 + 60.0j])
+SIG = np.array([-30.0])
+BC = np.array([[1.0, 0.5 - 0.25j, -0.3 + 0.1j], [0.2 + 0.4j, 1.0, 0.7]])  # (n_c, m); gauges 0 and 1
+BR = np.array([[0.4, -0.6, 1.0]])  # (n_r, m); gauge 2
+CC = np.array([[1.5 + 0.5j, -0.8 + 2.0j], [0.3 - 1.0j, 1.1 + 0.2j]])  # (p, n_c)
+CR = np.array([[2.0], [-1.5]])  # (p, n_r)
+S = 1j * np.linspace(5.0, 100.0, 30)
+
+
+def test_split_poles_by_relative_imaginary_part() -> None:
+    p = [-1 + 10j, -1 - 10j, -3.0, -2 + 5j, -2 - 5j, 0.0, -100 + 5e-8j, -100 - 5e-8j, -100 + 2e-7j, -100 - 2e-7j]
+    up, re = idm._split_poles(np.array(p))
+    # |Im| <= 1e-9 |p| is real: 5e-10 relative is, 2e-9 is not; the origin is real
+    np.testing.assert_array_equal(up, [-100 + 2e-7j, -2 + 5j, -1 + 10j])
+    np.testing.assert_array_equal(re, [-100.0, -100.0, -3.0, 0.0])
+    assert up.dtype == np.complex128 and re.dtype == np.float64
+    up, re = idm._split_poles(np.array([-1e-310 + 0j, -5.0]))  # subnormal real pole: the floor keeps it real
+    assert up.size == 0 and re.tolist() == [-5.0, -1e-310]
+
+
+def test_vf_basis_is_the_real_partial_fraction_basis() -> None:
+    pairs, reals = LAM, np.array([-30.0, -7.0])
+    X = idm._vf_basis(S, pairs, reals)
+    assert X.shape == (S.size, 6)
+    for k, p in enumerate(pairs):
+        phi, psi = 1 / (S - p), 1 / (S - np.conj(p))
+        np.testing.assert_allclose(X[:, 2 * k], phi + psi, rtol=1e-14)
+        np.testing.assert_allclose(X[:, 2 * k + 1], 1j * (phi - psi), rtol=1e-14)
+    np.testing.assert_allclose(X[:, 4], 1 / (S + 30.0), rtol=1e-14)
+    np.testing.assert_allclose(X[:, 5], 1 / (S + 7.0), rtol=1e-14)
+    # a real residue a + j b on the pair gives a (phi + psi) + b j (phi - psi) = c/(s-p) + conj(c)/(s-conj p)
+    c = 0.3 - 1.2j
+    np.testing.assert_allclose(X[:, 0] * c.real + X[:, 1] * c.imag,
+                               c / (S - pairs[0]) + np.conj(c) / (S - np.conj(pairs[0])), rtol=1e-13)
+    a = np.arange(24.0).reshape(2, 3, 4) + 1j * np.ones((2, 3, 4))
+    np.testing.assert_array_equal(idm._realify(a), np.concatenate([a.real, a.imag], axis=1))
+
+
+def test_starting_poles_spread_over_the_band() -> None:
+    pairs, reals = idm._starting_poles(7, 10.0, 1000.0)
+    np.testing.assert_allclose(pairs, [-0.1 + 10j, -1 + 100j, -10 + 1000j], rtol=1e-13)
+    np.testing.assert_allclose(reals, [-100.0], rtol=1e-14)
+    assert pairs.dtype == np.complex128 and reals.dtype == np.float64
+    # a band not wider than 1.5 x: linear spacing
+    pairs, reals = idm._starting_poles(6, 100.0, 150.0)
+    np.testing.assert_allclose(pairs.imag, [100.0, 125.0, 150.0], rtol=1e-14)
+    np.testing.assert_allclose(pairs.real, [-1.0, -1.25, -1.5], rtol=1e-14)
+    assert reals.size == 0
+    pairs, _ = idm._starting_poles(6, 100.0, 151.0)
+    np.testing.assert_allclose(pairs.imag, [100.0, math.sqrt(15100.0), 151.0], rtol=1e-13)
+    pairs, reals = idm._starting_poles(1, 4.0, 9.0)
+    assert pairs.size == 0 and reals.tolist() == [-6.0]
+
+
+def exact_channels() -> np.ndarray:
+    """(K, F) flat channels of the 2 x 3 pole-residue model."""
+    return pole_residue(S, LAM, SIG, BC, BR, CC, CR).reshape(6, S.size)
+
+
+def test_vector_fitting_finds_the_poles_of_exact_data() -> None:
+    data = exact_channels()
+    rng = np.random.default_rng(0)
+    w = rng.uniform(0.5, 2.0, data.shape)
+    pairs, reals, done = idm.vector_fit_poles(S, data, w, 5)
+    np.testing.assert_allclose(pairs, [-3 + 60j, -2 + 20j], rtol=1e-8)
+    np.testing.assert_allclose(reals, [-30.0], rtol=1e-8)
+    # on noise-free rational data one relocation lands on the poles; the second finds them unmoved and stops
+    assert done == 2
+    pairs1, _, done1 = idm.vector_fit_poles(S, data, w, 5, iterations=1)
+    assert done1 == 1
+    np.testing.assert_allclose(pairs1, pairs, rtol=1e-8)
+    # residues for the found poles: the residues of the model
+    rc, rr = idm._vf_residues(S, data, w, pairs, reals)
+    R = np.einsum("ok,ki->oik", CC, BC).reshape(6, 2)
+    np.testing.assert_allclose(rc, R[:, ::-1], rtol=1e-7)
+    np.testing.assert_allclose(rr, np.outer(CR[:, 0], BR[0]).reshape(6, 1), rtol=1e-7)
+
+
+def test_vector_fitting_places_unstable_data_poles_stably() -> None:
+    # data with an unstable pair: the relocated poles are flipped into the left half plane
+    lam = np.array([4.0 + 30.0j])
+    G = pole_residue(S, lam, np.zeros(0), np.ones((1, 1)), np.zeros((0, 1)), np.array([[1.0 + 1j]]),
+                     np.zeros((1, 0))).reshape(1, -1)
+    pairs, reals, _ = idm.vector_fit_poles(S, G, np.ones(G.shape), 2)
+    assert reals.size == 0 and np.all(pairs.real < 0)
+    assert abs(pairs[0] - (-4.0 + 30.0j)) < 1e-3 * 30
+
+
+def test_orth_is_a_thin_qr() -> None:
+    rng = np.random.default_rng(1)
+    for cond in (1.0, 1e10):
+        U, _ = np.linalg.qr(rng.standard_normal((3, 40, 4)))
+        V, _ = np.linalg.qr(rng.standard_normal((3, 4, 4)))
+        X = U @ (np.array([1.0, 0.1, 1e-2, 1.0 / cond])[None, :, None] * V) * np.array([1.0, 1e3, 1e-3, 1.0])
+        Q, R = idm._orth(X)
+        np.testing.assert_allclose(np.transpose(Q, (0, 2, 1)) @ Q, np.broadcast_to(np.eye(4), (3, 4, 4)),
+                                   atol=1e-12)
+        np.testing.assert_allclose(Q @ R, X, atol=1e-13 * np.abs(X).max())
+        np.testing.assert_allclose(np.tril(R, -1), 0.0, atol=1e-13 * np.abs(R).max())
+    X = rng.standard_normal((2, 30, 3))
+    X[1, :, 2] = 0.0  # a zero column: the scale is floored, Householder takes over
+    Q, R = idm._orth(X)
+    np.testing.assert_allclose(Q @ R, X, atol=1e-13)
+
+
+def problem(rel_deg: int = 1, W: np.ndarray | None = None) -> idm._Problem:
+    Y = pole_residue(S, LAM, SIG, BC, BR, CC, CR)
+    W = np.ones(Y.shape) if W is None else W
+    return idm._Problem(S, Y, W, 2, 1, [0, 1], [2], rel_deg)
+
+
+def test_problem_pack_and_unpack_are_the_documented_parameterisation() -> None:
+    prob = problem()
+    assert prob.p == 2 and prob.m == 3
+    assert prob.n_theta() == 2 * 2 + 1 + 2 * 2 * 2 + 1 * 2
+    theta = prob.pack(LAM, SIG, BC, BR)
+    assert theta.shape == (prob.n_theta(),) and theta.dtype == np.float64
+    zeta = -LAM.real / np.abs(LAM)
+    np.testing.assert_allclose(theta[:2], np.log(np.abs(LAM)), rtol=1e-14)
+    np.testing.assert_allclose(theta[2:4], scipy.special.logit(zeta), rtol=1e-13)
+    np.testing.assert_allclose(theta[4], math.log(30.0), rtol=1e-14)
+    # the free entries of b: every input but the gauge one, re and im interleaved
+    np.testing.assert_allclose(theta[5:9], [0.5, -0.25, -0.3, 0.1], rtol=1e-14)
+    np.testing.assert_allclose(theta[9:13], [0.2, 0.4, 0.7, 0.0], rtol=1e-14)
+    np.testing.assert_allclose(theta[13:15], [0.4, -0.6], rtol=1e-14)
+    lam, sig, Bc, Br = prob.unpack(theta)
+    np.testing.assert_allclose(lam, LAM, rtol=1e-13)
+    np.testing.assert_allclose(sig, SIG, rtol=1e-14)
+    np.testing.assert_allclose(Bc, BC, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(Br, BR, rtol=1e-14)
+    # zeta is clipped into (0, 1) before the logit
+    th = prob.pack(np.array([-1e-12 + 5.0j, -5.0 + 1e-12j]), SIG, BC, BR)
+    np.testing.assert_allclose(th[2:4], scipy.special.logit([1e-8, 1 - 1e-8]), rtol=1e-6)
+    np.testing.assert_allclose(th[:2], [math.log(5.0), math.log(5.0)], rtol=1e-12)
+
+
+def test_problem_design_and_constraint_against_the_partial_fractions() -> None:
+    prob = problem(rel_deg=2)
+    X = prob.design(LAM, SIG, BC, BR)
+    assert X.shape == (3, S.size, 5)
+    x = np.column_stack([CC[:, 0].real, CC[:, 0].imag, CC[:, 1].real, CC[:, 1].imag, CR[:, 0]])  # (p, 5)
+    G = pole_residue(S, LAM, SIG, BC, BR, CC, CR)
+    np.testing.assert_allclose(np.einsum("ifn,on->oif", X, x), G, rtol=1e-12)
+    E, N = prob.constraint(BC, BR)
+    # E x_o = (C B)_o = sum_k 2 Re(c_k b_k^T) + r q^T
+    CB = 2 * np.einsum("ok,ki->oi", CC, BC).real + np.outer(CR[:, 0], BR[0])
+    np.testing.assert_allclose(x @ E.T, CB, rtol=1e-12)
+    assert N.shape == (5, 2)  # rank 3 of 5
+    np.testing.assert_allclose(E @ N, 0.0, atol=1e-13)
+    np.testing.assert_allclose(N.T @ N, np.eye(2), atol=1e-13)
+    assert N.flags["C_CONTIGUOUS"]
+    assert problem(rel_deg=1).constraint(BC, BR) == (None, None)
+    # a rank-deficient E: b of the second pair proportional to the first's real part
+    E2, N2 = prob.constraint(np.array([[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]], dtype=complex), np.array([[2.0, 4.0, 6.0]]))
+    assert N2.shape == (5, 4)
+    np.testing.assert_allclose(E2 @ N2, 0.0, atol=1e-12)
+
+
+def test_problem_residual_vanishes_at_the_truth_and_gives_the_residues() -> None:
+    rng = np.random.default_rng(2)
+    W = rng.uniform(0.5, 2.0, (2, 3, S.size))
+    prob = problem(W=W)
+    theta = prob.pack(LAM, SIG, BC, BR)
+    Y = prob.Y
+    np.testing.assert_allclose(prob.yw, np.concatenate([(W * Y).reshape(2, -1).real, (W * Y).reshape(2, -1).imag],
+                                                       axis=1), rtol=1e-14)
+    r = prob.residual(theta)
+    assert r.shape == (2 * 2 * 3 * S.size,)
+    assert np.max(np.abs(r)) < 1e-10 * np.max(np.abs(prob.yw))
+    x = prob.linear(theta)
+    np.testing.assert_allclose(x, np.column_stack([CC[:, 0].real, CC[:, 0].imag, CC[:, 1].real, CC[:, 1].imag,
+                                                   CR[:, 0]]), rtol=1e-9)
+    # elsewhere the residual is the weighted misfit of the best residues: orthogonal to the design
+    th2 = theta + 0.05
+    st = prob.state(th2)
+    assert prob.state(th2) is st  # cached
+    Xw = (W[:, :, :, None] * st["X"][None]).reshape(2, -1, 5)
+    Xw = np.concatenate([Xw.real, Xw.imag], axis=1)
+    np.testing.assert_allclose(np.einsum("pfn,pf->pn", Xw, st["r"]), 0.0, atol=1e-9 * np.abs(prob.yw).max())
+    assert np.max(np.abs(prob.residual(th2))) > 1e-3 * np.max(np.abs(prob.yw))
+    # n_params: the nonlinear parameters plus p residue vectors (minus the m constraints with C B = 0)
+    assert prob.n_params() == 15 + 2 * 5
+    assert problem(rel_deg=2).n_params() == 15 + 2 * (5 - 3)
+
+
+def test_problem_with_the_relative_degree_constraint_fits_a_cb_zero_model() -> None:
+    # choose r so that C B = 0 for the first input... C B = 0 needs every input: make C B = 0 by construction
+    Cc = CC.copy()
+    CB = 2 * np.einsum("ok,ki->oi", Cc, BC).real  # (p, m) without the real pole
+    # real-pole residue r q^T cannot cancel a general (p, m) C B: use a model with m = 1
+    Bc1, Br1 = BC[:, :1].copy(), np.array([[1.0]])
+    Cr1 = -(2 * (Cc * Bc1[:, 0][None, :]).real).sum(axis=1, keepdims=True)  # r = -sum 2 Re(c b)
+    Y = pole_residue(S, LAM, SIG, Bc1, Br1, Cc, Cr1)
+    prob = idm._Problem(S, Y, np.ones(Y.shape), 2, 1, [0, 0], [0], 2)
+    assert prob.n_theta() == 5 and CB.shape == (2, 3)
+    theta = prob.pack(LAM, SIG, Bc1, Br1)
+    assert np.max(np.abs(prob.residual(theta))) < 1e-10 * np.max(np.abs(prob.yw))
+    x = prob.linear(theta)
+    E, _ = prob.constraint(*prob.unpack(theta)[2:])
+    np.testing.assert_allclose(x @ E.T, 0.0, atol=1e-10 * np.abs(x).max())
+    assert prob.n_params() == 5 + 2 * (5 - 1)
+
+
+def test_realise_gives_the_pole_residue_response_with_balanced_blocks() -> None:
+    A, B, C = idm._realise(LAM, SIG, BC, BR, CC, CR)
+    assert A.shape == (5, 5) and B.shape == (5, 3) and C.shape == (2, 5)
+    np.testing.assert_allclose(ss_response(A, B, C, S), pole_residue(S, LAM, SIG, BC, BR, CC, CR), rtol=1e-11)
+    np.testing.assert_allclose(A[:2, :2], [[-2.0, -20.0], [20.0, -2.0]])
+    np.testing.assert_allclose(A[2:4, 2:4], [[-3.0, -60.0], [60.0, -3.0]])
+    assert A[4, 4] == -30.0 and np.count_nonzero(A) == 9
+    for sl in (slice(0, 2), slice(2, 4), slice(4, 5)):
+        assert np.linalg.norm(B[sl]) == pytest.approx(np.linalg.norm(C[:, sl]), rel=1e-12)
+    # only pairs, and only real poles
+    A, B, C = idm._realise(LAM[:1], np.zeros(0), BC[:1], np.zeros((0, 3)), CC[:, :1], np.zeros((2, 0)))
+    np.testing.assert_allclose(ss_response(A, B, C, S),
+                               pole_residue(S, LAM[:1], np.zeros(0), BC[:1], np.zeros((0, 3)), CC[:, :1],
+                                            np.zeros((2, 0))), rtol=1e-11)
+    A, B, C = idm._realise(np.zeros(0), SIG, np.zeros((0, 3)), BR, np.zeros((2, 0)), CR)
+    assert A.shape == (1, 1) and B.shape == (1, 3) and C.shape == (2, 1)
+    np.testing.assert_allclose(C @ B, np.outer(CR[:, 0], BR[0]), rtol=1e-13)
+    assert np.linalg.norm(B) == pytest.approx(np.linalg.norm(C), rel=1e-13)
+
+
+def test_theta_bounds_are_the_documented_box() -> None:
+    prob = problem()
+    lo, hi = idm._theta_bounds(prob, 5.0, 100.0)
+    np.testing.assert_allclose(lo[:2], math.log(5e-3), rtol=1e-14)
+    np.testing.assert_allclose(hi[:2], math.log(1e5), rtol=1e-14)
+    np.testing.assert_allclose(lo[2:4], scipy.special.logit(1e-6), rtol=1e-14)
+    np.testing.assert_allclose(hi[2:4], scipy.special.logit(0.999), rtol=1e-14)
+    assert lo[4] == pytest.approx(math.log(5e-3), rel=1e-14) and hi[4] == pytest.approx(math.log(1e5), rel=1e-14)
+    assert np.all(np.isneginf(lo[5:])) and np.all(np.isposinf(hi[5:])) and lo.size == 15
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_fit_order_reproduces_exact_data(transpose: bool) -> None:
+    # 2 outputs x 1 input, two pairs and a real pole; transposed (1 x 2) the dual realisation is fitted
+    Y = pole_residue(S, LAM, SIG, BC[:, :1], BR[:, :1], CC, CR)
+    if transpose:
+        Y = np.transpose(Y, (1, 0, 2))
+    fit = idm._fit_order(S, Y, np.ones(Y.shape), 5, 1)
+    assert fit.A.shape == (5, 5) and fit.B.shape == (Y.shape[1], 5)[::-1] and fit.C.shape == (Y.shape[0], 5)
+    np.testing.assert_allclose(ss_response(fit.A, fit.B, fit.C, S), Y, rtol=1e-7, atol=1e-9 * np.abs(Y).max())
+    lam = np.linalg.eigvals(fit.A)
+    np.testing.assert_allclose(np.sort_complex(lam), np.sort_complex(np.r_[LAM, np.conj(LAM), SIG]), rtol=1e-7)
+    assert fit.converged and fit.iterations >= 1 and fit.cost < 1e-12 * float(np.sum(np.abs(Y) ** 2))
+    assert fit.n_params == idm._n_params(5, 2, 1, 1) == 5 + 2 * 5
+
+
+def test_fit_order_with_a_missing_channel_and_relative_degree_two() -> None:
+    Bc1, Br1 = BC[:, :1].copy(), np.array([[1.0]])
+    Cr1 = -(2 * (CC * Bc1[:, 0][None, :]).real).sum(axis=1, keepdims=True)
+    Y = pole_residue(S, LAM, SIG, Bc1, Br1, CC, Cr1)
+    fit = idm._fit_order(S, Y, np.ones(Y.shape), 5, 2)
+    np.testing.assert_allclose(fit.C @ fit.B, 0.0, atol=1e-9 * np.abs(fit.C).max() * np.abs(fit.B).max())
+    np.testing.assert_allclose(ss_response(fit.A, fit.B, fit.C, S), Y, rtol=1e-6, atol=1e-8 * np.abs(Y).max())
+    assert fit.n_params == idm._n_params(5, 2, 1, 2) == 5 + 2 * 4
+    # 2 x 3 grid with one channel not measured (weight 0): the fit holds on the others
+    Y = pole_residue(S, LAM, SIG, BC, BR, CC, CR)
+    W = np.ones(Y.shape)
+    W[1, 0] = 0.0
+    fit = idm._fit_order(S, Y, W, 5, 1)
+    G = ss_response(fit.A, fit.B, fit.C, S)
+    np.testing.assert_allclose(G, Y, rtol=1e-6, atol=1e-8 * np.abs(Y).max())
+
+
+def test_n_params_counts_poles_directions_and_residues() -> None:
+    # p = 2, m = 3, order 5 (two pairs, one real): poles 5, directions on the smaller side (2 - 1) x 5,
+    # residues on the larger side 3 x 5 (minus min(2, 5) under C B = 0)
+    assert idm._n_params(5, 2, 3, 1) == 5 + 5 + 15
+    assert idm._n_params(5, 3, 2, 1) == 25
+    assert idm._n_params(5, 2, 3, 2) == 5 + 5 + 3 * 3
+    assert idm._n_params(1, 3, 3, 2) == 1 + 2 + 0  # the constraint cannot remove more than there is
+    assert idm._n_params(4, 1, 1, 1) == 8 and idm._n_params(4, 1, 1, 2) == 7
+    prob = idm._Problem(S, np.zeros((3, 2, S.size), complex), np.ones((3, 2, S.size)), 2, 1, [0, 0], [0], 2)
+    assert prob.n_params() == idm._n_params(5, 3, 2, 2)
+
+
+def test_pole_table_of_a_block_diagonal_matrix() -> None:
+    A = np.zeros((5, 5))
+    A[0, 0] = -7.0
+    A[1:3, 1:3] = [[-3.0, -4.0], [4.0, -3.0]]
+    A[3:5, 3:5] = [[-1.0, -1.0], [1.0, -1.0]]
+    rows = idm._pole_table(A)
+    assert [r["omega_n_rad_s"] for r in rows] == pytest.approx([math.sqrt(2.0), 5.0, 7.0], rel=1e-14)
+    assert [r["zeta"] for r in rows] == pytest.approx([1 / math.sqrt(2.0), 0.6, 1.0], rel=1e-13)
+    assert [r["real"] for r in rows] == [False, False, True]
+    assert rows[1]["re"] == pytest.approx(-3.0, rel=1e-14) and rows[1]["im"] == pytest.approx(4.0, rel=1e-14)
+    assert rows[2]["re"] == -7.0 and rows[2]["im"] == 0.0
+    assert set(rows[0]) == {"omega_n_rad_s", "zeta", "real", "re", "im"} and isinstance(rows, tuple)
+
+
+def test_weak_modes_are_those_below_five_percent_of_the_noise_energy() -> None:
+    # a strong pair, a weak pair and a weak real pole on 2 x 1 channels, of which one is measured
+    A = np.zeros((5, 5))
+    A[0:2, 0:2] = [[-2.0, -20.0], [20.0, -2.0]]
+    A[2:4, 2:4] = [[-3.0, -60.0], [60.0, -3.0]]
+    A[4, 4] = -30.0
+    B = np.array([[1.0], [0.5], [1.0], [0.0], [1.0]])
+    C = np.array([[1.0, 0.0, 1e-3, 0.0, 2e-3], [5.0, 5.0, 5.0, 5.0, 5.0]])
+    fit = idm._Fit(A, B, C, 1, 1, True, "", 0.0)
+    w = S.imag
+    fd = FrequencyData(w, (("y", "u"),), np.ones((1, w.size), complex))
+    sigma = np.full((1, w.size), 0.02)
+    out = idm._weak_modes(fit, fd, ["y", "z"], ["u"], sigma)
+    share = {}
+    for sl in (slice(0, 2), slice(2, 4), slice(4, 5)):
+        g = ss_response(A[sl, sl], B[sl], C[:1, sl], S)[0, 0]
+        share[sl.start] = float(np.sum(np.abs(g) ** 2) / np.sum(sigma**2))
+    assert share[0] > 0.05 and share[2] < 0.05 and share[4] < 0.05
+    assert len(out) == 2
+    (w2, z2, s2), (w4, z4, s4) = out
+    assert w2 == pytest.approx(math.hypot(3.0, 60.0), rel=1e-12) and z2 == pytest.approx(3.0 / w2, rel=1e-12)
+    assert s2 == pytest.approx(share[2], rel=1e-9)
+    assert w4 == pytest.approx(30.0, rel=1e-12) and z4 == 1.0 and s4 == pytest.approx(share[4], rel=1e-9)
+    # between the two: a share of 0.049 is reported, one of 0.051 is not
+    for target, reported in ((0.049, True), (0.051, False)):
+        C2 = C.copy()
+        C2[0, 4] = 2e-3 * math.sqrt(target / share[4])
+        got = [x for x in idm._weak_modes(idm._Fit(A, B, C2, 1, 1, True, "", 0.0), fd, ["y", "z"], ["u"], sigma)
+               if x[1] == 1.0]
+        assert bool(got) is reported, target
+    assert idm._weak_modes(fit, fd, ["y", "z"], ["u"], 0.0 * sigma) == []  # no noise: nothing is weak
+
+
+def fake_trial(order: int, crit: float, chi2: float | None, n_params: int | None = None,
+               converged: bool = True) -> Any:
+    fit = SimpleNamespace(n_params=n_params if n_params is not None else 10 * order, converged=converged)
+    metrics = SimpleNamespace(nrmse=0.1 / order, chi2_per_dof=chi2)
+    return idm._Trial(order, fit, None, metrics, aic=crit + 0.5, bic=crit)  # type: ignore[arg-type]
+
+
+def search(crits: dict[int, Any], chi2: dict[int, float | None] | float | None = 1.0, n_data: int = 10**6,
+           lowest: int = 1, max_order: int = 12, criterion: str = "bic",
+           n_params_for: Any = None) -> tuple[Any, list[Any], list[int]]:
+    tried: list[int] = []
+
+    def run(n: int) -> Any:
+        tried.append(n)
+        c = crits[n]
+        if isinstance(c, Exception):
+            raise c
+        return fake_trial(n, c, chi2[n] if isinstance(chi2, dict) else chi2)
+
+    cands: list[Any] = []
+    best = idm._search_orders(run, n_params_for or (lambda n: 10 * n), n_data, lowest, max_order, criterion, cands)
+    return best, cands, tried
+
+
+def test_search_orders_keeps_the_lowest_criterion_and_stops_three_orders_past_the_floor() -> None:
+    crits = {1: 10.0, 2: 5.0, 3: 6.0, 4: 7.0, 5: 8.0, 6: 1.0, 7: 0.5}
+    best, cands, tried = search(crits)
+    assert best.order == 2 and tried == [1, 2, 3, 4, 5]
+    assert [c.order for c in cands] == tried
+    c = cands[1]
+    assert (c.n_params, c.nrmse, c.chi2_per_dof, c.aic, c.bic, c.converged, c.error) == (20, 0.05, 1.0, 5.5, 5.0,
+                                                                                         True, None)
+    # a new best resets the count
+    crits = {1: 10.0, 2: 9.0, 3: 11.0, 4: 12.0, 5: 8.0, 6: 13.0, 7: 14.0, 8: 15.0, 9: 0.0}
+    best, _, tried = search(crits)
+    assert best.order == 5 and tried == [1, 2, 3, 4, 5, 6, 7, 8]
+    # the best not at the noise floor (chi2 1.3 or more, or unknown): no early stop, up to max_order
+    crits = {n: 10.0 + abs(n - 2) for n in range(1, 13)}
+    for chi2 in (1.3, None):
+        best, _, tried = search(crits, chi2=chi2, max_order=9)
+        assert best.order == 2 and tried == list(range(1, 10)), chi2
+    best, _, tried = search(crits, chi2={n: (1.29 if n == 2 else 5.0) for n in range(1, 13)})
+    assert tried == [1, 2, 3, 4, 5]
+    # the floor is that of the best so far, not of the last order
+    best, _, tried = search(crits, chi2={n: (5.0 if n == 2 else 1.0) for n in range(1, 13)}, max_order=7)
+    assert tried == list(range(1, 8))
+    # lowest order and criterion aic (= bic + 0.5 here, the same choice; a different one below)
+    best, _, tried = search(crits, lowest=2, max_order=3, criterion="aic")
+    assert tried == [2, 3] and best.order == 2
+    trial_crit = {1: 3.0, 2: 2.0}
+
+    def run(n: int) -> Any:
+        t = fake_trial(n, trial_crit[n], 1.0)
+        return idm._Trial(n, t.fit, None, t.metrics, aic=[0.0, 1.0, 9.0][n], bic=t.bic)  # type: ignore[arg-type]
+
+    for criterion, order in (("aic", 1), ("bic", 2)):
+        assert idm._search_orders(run, lambda n: 1, 100, 1, 2, criterion, []).order == order
+
+
+def test_search_orders_stops_before_the_data_run_out_and_records_failures() -> None:
+    crits: dict[int, Any] = {1: 5.0, 2: NotConvergedError("no", field="order"), 3: 4.0, 4: 3.0, 5: 2.0}
+    best, cands, tried = search(crits, chi2=9.0, n_data=40, n_params_for=lambda n: 10 * n)
+    assert tried == [1, 2, 3] and best.order == 3  # order 4 needs 40 parameters: as many as the data
+    bad = cands[1]
+    assert (bad.order, bad.n_params, bad.chi2_per_dof, bad.aic, bad.bic, bad.converged) == (2, 20, None, None, None,
+                                                                                            False)
+    assert math.isnan(bad.nrmse) and "no" in bad.error
+    crits = {1: np.linalg.LinAlgError("singular"), 2: NotConvergedError("stuck", field="order")}
+    with pytest.raises(NotConvergedError) as err:
+        search(crits, max_order=2)
+    assert err.value.field == "order" and "singular" in err.value.detail and "stuck" in err.value.detail
+
+
+def test_candidate_to_dict() -> None:
+    c = idm.Candidate(3, 12, 0.25, None, math.nan, 7.5, False, "why")
+    assert c.to_dict() == {"order": 3, "n_params": 12, "nrmse": 0.25, "chi2_per_dof": None, "aic": None,
+                           "bic": 7.5, "converged": False, "error": "why"}
+    assert idm.Candidate(1, 2, math.nan, 1.5, 2.5, 3.5, True).to_dict() == {
+        "order": 1, "n_params": 2, "nrmse": None, "chi2_per_dof": 1.5, "aic": 2.5, "bic": 3.5, "converged": True,
+        "error": None}
+
+
+def test_weights_of_each_kind() -> None:
+    G = np.array([[1.0, 10.0, 1e-4, 100.0], [0.0, 0.0, 0.0, 0.0]], dtype=complex)
+    fd = FrequencyData(np.array([1.0, 2.0, 3.0, 4.0]), (("y", "u"), ("z", "u")), G)
+    noise = SimpleNamespace(sigma=np.full(G.shape, 0.5))
+    w, used = idm._weights(fd, "relative", noise)  # type: ignore[arg-type]
+    assert used == "relative"
+    np.testing.assert_allclose(w, [[1.0, 0.1, 1.0, 0.01], [1.0, 1.0, 1.0, 1.0]], rtol=1e-14)
+    w, used = idm._weights(fd, "auto", noise)  # type: ignore[arg-type]
+    assert used == "relative" and w[0, 2] == 1.0
+    w, used = idm._weights(fd, "estimated", noise)  # type: ignore[arg-type]
+    assert used == "estimated" and np.all(w == 2.0)
+    w, used = idm._weights(fd, "none", noise)  # type: ignore[arg-type]
+    assert used == "none" and np.all(w == 1.0) and w.shape == G.shape
+    std = np.full(G.shape, 0.25)
+    fd2 = FrequencyData(fd.omega_rad_s, fd.channels, G, std=std)
+    for kind in ("auto", "std"):
+        w, used = idm._weights(fd2, kind, noise)  # type: ignore[arg-type]
+        assert used == "std" and np.all(w == 4.0)
+    with pytest.raises(InvalidParameterError) as err:
+        idm._weights(fd, "std", noise)  # type: ignore[arg-type]
+    assert err.value.field == "weighting" and "std or coherence" in err.value.detail
+    with pytest.raises(InvalidParameterError) as err:
+        idm._weights(fd, "Relative", noise)  # type: ignore[arg-type]
+    assert err.value.field == "weighting"
+
+
+def test_grid_places_each_channel() -> None:
+    w = np.array([1.0, 2.0])
+    G = np.array([[1, 2], [3, 4], [5, 6]], dtype=complex)
+    fd = FrequencyData(w, (("b", "u"), ("a", "v"), ("a", "u")), G)
+    Y, Wt, outs, ins = idm._grid(fd, 10.0 * G.real)
+    assert outs == list(fd.outputs) and ins == list(fd.inputs)
+    for k, (o, i) in enumerate(fd.channels):
+        np.testing.assert_array_equal(Y[outs.index(o), ins.index(i)], G[k])
+        np.testing.assert_array_equal(Wt[outs.index(o), ins.index(i)], 10.0 * G[k].real)
+    assert np.count_nonzero(Wt) == 6 and Y.shape == (2, 2, 2) and Wt.dtype == np.float64
+
+
+def test_check_state_form_and_request_directly() -> None:
+    idm._check_state_form("modal", "auto", ["y"], False)
+    idm._check_state_form("measured_outputs", 2, ["y"], True)  # y and dy: two outputs
+    idm._check_state_form("measured_outputs", 2, ["y", "z"], False)
+    for args, field in ((("measured_outputs", 1, ["y"], True), "state_form"),
+                        (("measured_outputs", 3, ["y", "z"], False), "state_form"),
+                        (("measured_outputs", "auto", ["y"], False), "state_form"),
+                        (("modal", 2, ["y", "dy"], True), "velocity_outputs")):
+        with pytest.raises(InvalidParameterError) as err:
+            idm._check_state_form(*args)  # type: ignore[arg-type]
+        assert err.value.field == field, args
+    with pytest.raises(InvalidParameterError) as err:
+        idm._check_state_form("modal", 2, ["y", "dy"], True)
+    assert "['ddy']" not in err.value.detail and "dy" in err.value.detail
+    idm._check_state_form("modal", 2, ["y", "dz"], True)
+    idm._check_request(2, 2, 2)
+    idm._check_request(1, 1, 1)
+    for args in ((0, 5, 1), (3, 2, 1), (1, 5, 2), (True, 5, 1), (2.0, 5, 1)):
+        with pytest.raises(InvalidParameterError) as err:
+            idm._check_request(*args)  # type: ignore[arg-type]
+        assert err.value.field == "order", args
