@@ -237,6 +237,12 @@ def test_a_target_far_off_the_start_is_refused_naming_it(rig: RigDescription) ->
     with pytest.raises(InvalidParameterError) as err:
         calibrate(rig, {"natural_frequencies_rad_s": [{"mode": 1, "value": w1 * 1e-10, "weight": 1e300}]}, P_KP)
     assert err.value.field == "targets.natural_frequencies_rad_s[0]" and "inf" in err.value.detail
+    # a shape point (absolute residual) 1e9 off is named by its place among the points only
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [w1, _w(rig, {}, 2)], "mode_shape_points": [
+            {"mode": 1, "position": {"node": 6}, "value": 0.2}, {"mode": 1, "position": {"node": 5}, "value": 1e9}]},
+            P_KP)
+    assert err.value.field == "targets.mode_shape_points[1]"
     # ... and one just under the limit is accepted: (q0 - v) / v = 0.5e8
     res = calibrate(rig, {"natural_frequencies_rad_s": [w1, {"mode": 2, "value": _w(rig, {}, 2) / 5e7,
                                                              "weight": 1e-8}]}, P_KP)
@@ -360,6 +366,22 @@ def test_confounded_parameters_are_named_largest_first(rig: RigDescription) -> N
             {"path": "actuators[0].ks_N_per_m", "lower": 0.0, "upper": 4e4},
         ])
     assert "tell actuators[0].ks_N_per_m and actuators[0].kp_N_per_m apart" in err.value.detail
+    # the null direction is (scale_ks, scale_kp) / norm whatever the current values: with the
+    # bound intervals 7e4 (k_p) and 5e4 (k_s), k_s is still named first
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [_w(rig, {}, k) for k in (1, 2, 3)]}, [
+            {"path": "actuators[0].kp_N_per_m", "lower": 5e4, "upper": 1.2e5},
+            {"path": "actuators[0].ks_N_per_m", "lower": 1e4, "upper": 6e4},
+        ])
+    assert "tell actuators[0].ks_N_per_m and actuators[0].kp_N_per_m apart" in err.value.detail
+    # beside a third parameter the targets do fix (the damping gain), only the pair is named
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [_w(rig, {}, k) for k in (1, 2, 3)], "damping_ratios": [0.02]}, [
+            {"path": "actuators[0].kp_N_per_m", "lower": 3e4, "upper": 1e5},
+            {"path": "actuators[0].kd_Ns_per_m", "lower": 5.0, "upper": 100.0},
+            {"path": "actuators[0].ks_N_per_m", "lower": 0.0, "upper": 4e4},
+        ])
+    assert "tell actuators[0].ks_N_per_m and actuators[0].kp_N_per_m apart" in err.value.detail
 
 
 def test_last_mode_is_a_target_and_point_fields_count_only_points(rig: RigDescription) -> None:
@@ -396,6 +418,11 @@ def test_parameters_that_change_no_target(rig: RigDescription) -> None:
     with pytest.raises(InvalidParameterError) as err:
         calibrate(rig, {"natural_frequencies_rad_s": w}, [s0, s1])
     assert err.value.field == "parameters" and "none of the parameters" in err.value.detail
+    # beside one that does, it is the one named: the data cannot fix it
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": w}, [*P_KP, s0])
+    assert err.value.field == "parameters" and "none of the parameters" not in err.value.detail
+    assert "tell sensors[0].position.distance_m apart" in err.value.detail
 
 
 def test_frf_estimated_noise_scales_by_the_reduced_chi_square(rig: RigDescription) -> None:
@@ -414,3 +441,111 @@ def test_frf_estimated_noise_scales_by_the_reduced_chi_square(rig: RigDescriptio
     assert d["correlation"] == {"parameters": [KD], "matrix": [[1.0]]} and d["confounded"] == []
     assert res.to_dict()["message"] == res.message
     np.testing.assert_allclose(res.values[0], 24.0, rtol=0.05)
+
+
+def test_a_fit_that_moves_the_mode_shape_below_mac_one_half_is_refused(rig: RigDescription) -> None:
+    # a stiffer position loop pins the actuator point: mode 1's shape changes, MAC to the start falls
+    a = build_rig(rig).nodal_eigenvectors[:, build_rig(rig).mode_columns[0]]
+
+    def mode1_at(kp: float) -> tuple[float, float]:
+        m = build_rig(with_parameters(rig, {KP: kp}))
+        shapes = m.nodal_eigenvectors[:, list(m.mode_columns)]
+        macs = [abs(np.vdot(a, b)) ** 2 / (np.vdot(a, a).real * np.vdot(b, b).real) for b in shapes.T]
+        j = int(np.argmax(macs))
+        return m.modes[j].omega_n_rad_s, macs[j]
+
+    params = [{"path": KP, "lower": 2.5e4, "upper": 4e6}]
+    w, mac = mode1_at(3.7e6)
+    assert mac < 0.5
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [w]}, params)
+    assert err.value.field == "parameters" and "target mode 1 " in err.value.detail
+    assert f"MAC {mac:.2f}" in err.value.detail
+    # a fit that keeps the shape above MAC 0.5 is accepted, its MAC the direct one
+    w, mac = mode1_at(2.5e6)
+    assert 0.5 < mac < 0.9
+    res = calibrate(rig, {"natural_frequencies_rad_s": [w]}, params)
+    np.testing.assert_allclose(res.parameters[0].value, 2.5e6, rtol=1e-6)
+    np.testing.assert_allclose(res.matched_modes[0][2], mac, rtol=1e-6)
+
+
+def test_frf_uncertainty_is_the_gauss_newton_covariance_in_log_p() -> None:
+    from app.engine.structure.calibrate import _frf_uncertainty
+
+    # three log-parameters of very different curvature, the third acting nearly as twice the first
+    # (their estimates then correlate negatively)
+    rng = np.random.default_rng(7)
+    J = rng.standard_normal((40, 3)) * np.array([1.0, 1e3, 1.0])
+    J[:, 2] = 2.0 * J[:, 0] + 0.01 * rng.standard_normal(40)
+    values, scale = np.array([2.0, 5e10, 3e-4]), 2.5
+    cov = np.linalg.inv(J.T @ J) * scale  # a direct inverse: (J^T J)^-1 times the noise scale
+    sd = np.sqrt(np.diag(cov))
+    std, corr, confounded = _frf_uncertainty(J, values, scale, ["a", "b", "c"])
+    np.testing.assert_allclose(std, values * sd, rtol=1e-7)  # delta method: sd(p) = p sd(log p)
+    np.testing.assert_allclose(corr, cov / np.outer(sd, sd), rtol=1e-7, atol=1e-9)
+    assert corr[0, 2] < -0.99 and abs(corr[0, 1]) < 0.99 and abs(corr[1, 2]) < 0.99
+    ((a, b, c),) = confounded  # only the pair beyond 0.99, first index first, with its sign
+    assert (a, b) == ("a", "c") and c == pytest.approx(corr[0, 2], rel=1e-12)
+    # a parameter that changes nothing has no variance and no correlation (0, not NaN)
+    J0 = np.column_stack([J[:, 1], np.zeros(40)])
+    std, corr, confounded = _frf_uncertainty(J0, np.array([5e10, 7.0]), 1.0, ["b", "z"])
+    np.testing.assert_allclose(std, [5e10 / np.linalg.norm(J[:, 1]), 0.0], rtol=1e-9)
+    np.testing.assert_allclose(corr, [[1.0, 0.0], [0.0, 0.0]], rtol=1e-12, atol=0)
+    assert confounded == ()
+
+
+def test_frf_report_dict_from_its_fields() -> None:
+    from app.engine.structure.calibrate import FrfCalibrationResult
+
+    res = FrfCalibrationResult(
+        rig=None, paths=("a", "b"), initial=(2.0, 4.0), values=(3.0, 4.0 * (1 + 1e-12)), lower=(1.0, 2.0),
+        upper=(4.5, 4.0), std=(0.1, float("inf")), correlation=((1.0, -0.995), (-0.995, 1.0)),
+        nrmse_before=0.3, nrmse_after=0.01, chi_square_before=900.0, chi_square_after=410.0, n_points=100,
+        noise_source="std", noise_scale=1.0, n_evaluations=7, converged=True, message="done",
+        confounded=(("a", "b", -0.995),), units_check={"consistent": True})  # type: ignore[arg-type]
+    d = res.to_dict()
+    assert d["parameters"] == [
+        {"path": "a", "initial": 2.0, "value": 3.0, "lower": 1.0, "upper": 4.5, "at_bound": False,
+         "sensitivities": {}, "std": 0.1, "ci95_low": 3.0 - 1.96 * 0.1, "ci95_high": 3.0 + 1.96 * 0.1,
+         "relative_change": 0.5},
+        {"path": "b", "initial": 4.0, "value": 4.0 * (1 + 1e-12), "lower": 2.0, "upper": 4.0, "at_bound": True,
+         "sensitivities": {}, "std": None, "ci95_low": None, "ci95_high": None,
+         "relative_change": 4.0 * (1 + 1e-12) / 4.0 - 1.0}]
+    assert d["residuals"] == [] and d["matched_modes"] == []
+    assert d["cost"] == 205.0 and d["n_evaluations"] == 7 and d["converged"] is True and d["message"] == "done"
+    assert set(d) == {"parameters", "residuals", "matched_modes", "cost", "n_evaluations", "converged",
+                      "message", "frf_fit"}
+    assert d["frf_fit"] == {
+        "nrmse_before": 0.3, "nrmse_after": 0.01, "chi_square_before": 900.0, "chi_square_after": 410.0,
+        "n_points": 100, "noise_source": "std", "noise_scale": 1.0,
+        "correlation": {"parameters": ["a", "b"], "matrix": [[1.0, -0.995], [-0.995, 1.0]]},
+        "confounded": [{"parameters": ["a", "b"], "correlation": -0.995}],
+        "warnings": ["a and b are confounded by the data (correlation -0.9950): only a combination of them is "
+                     "determined; fix one of them"],
+        "units_check": {"consistent": True}}
+    # at a bound means within 1e-9 relative of it (no absolute tolerance): 2e-9 off is not at it
+    near = FrfCalibrationResult(**{**res.__dict__, "values": (1.0 + 2e-9, 4.0 - 8e-9), "upper": (3.5, 4.0)})
+    assert [p["at_bound"] for p in near.to_dict()["parameters"]] == [False, False]
+    on = FrfCalibrationResult(**{**res.__dict__, "values": (1.0 + 5e-10, 3.0), "upper": (3.5, 4.0)})
+    assert [p["at_bound"] for p in on.to_dict()["parameters"]] == [True, False]
+
+
+def test_frf_intervals_against_a_direct_gauss_newton_covariance(rig: RigDescription) -> None:
+    fd = _measured(rig, {E: 1.05, KD: 0.9}, 21)
+    res = calibrate_frf(rig, [fd], [E, KD])
+    p = np.array(res.values)
+
+    def r(logp: np.ndarray) -> np.ndarray:  # the weighted residual of the docstring, re and im
+        G = channel_matrix(build_rig(with_parameters(rig, {E: float(np.exp(logp[0])),
+                                                           KD: float(np.exp(logp[1]))})).model, W)
+        x = (fd.response - G) / fd.std
+        return np.sqrt(2.0) * np.concatenate([x.real.ravel(), x.imag.ravel()])
+
+    h = 1e-4
+    J = np.column_stack([(r(np.log(p) + h * e) - r(np.log(p) - h * e)) / (2 * h) for e in np.eye(2)])
+    cov = np.linalg.inv(J.T @ J)
+    sd = np.sqrt(np.diag(cov))
+    np.testing.assert_allclose(res.std, p * sd, rtol=5e-3)
+    np.testing.assert_allclose(res.correlation[0][1], cov[0, 1] / (sd[0] * sd[1]), atol=1e-3)
+    np.testing.assert_allclose(np.sum(r(np.log(p)) ** 2), res.chi_square_after, rtol=1e-9)
+    assert res.noise_source == "std" and res.noise_scale == 1.0 and res.confounded == ()
