@@ -53,17 +53,17 @@ def optimal_damping_pd(plant: GeneralizedPlant) -> tuple[float, Controller] | No
     if plant.cutting is None or PD_VELOCITY_OUTPUT not in plant.y_names or plant.nu != 1:
         return None
     iv = plant.y_names.index(PD_VELOCITY_OUTPUT)
-    base = cutting_metrics(plant, Controller.static(np.zeros((plant.nu, plant.ny))))
-    w_tool = base.get("tool_mode_frequency_rad_s")
-    if w_tool is None:
+    names = open_loop_mode_names(plant)
+    # a named open-loop tool mode is needed (with u = 0 the loop is the plant itself); read
+    # from the names, not from the base loop's metrics, whose b_max refuses an unstable model
+    tool0 = names.get(TOOL)
+    if tool0 is None or tool0.identity != "named":
         return None
 
     def ctrl(dkd: float) -> Controller:
         K = np.zeros((plant.nu, plant.ny))
         K[0, iv] = -dkd
         return Controller.static(K)
-
-    names = open_loop_mode_names(plant)
 
     def zeta(dkd: float) -> float:
         A = closed_loop(plant, ctrl(dkd)).A
