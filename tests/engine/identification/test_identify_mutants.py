@@ -7,6 +7,7 @@ evaluated by app.engine.core.frequency, with noise."""
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -794,3 +795,139 @@ def test_check_state_form_and_request_directly() -> None:
         with pytest.raises(InvalidParameterError) as err:
             idm._check_request(*args)  # type: ignore[arg-type]
         assert err.value.field == "order", args
+
+
+def light_residual(wn: float, zeta: float, amp: float, w: np.ndarray) -> np.ndarray:
+    """(1, F) response amp * wn^2 / (s^2 + 2 zeta wn s + wn^2): one mode, no noise."""
+    s = 1j * w
+    return (amp * wn**2 / (s**2 + 2 * zeta * wn * s + wn**2))[None, :]
+
+
+def test_light_modes_left_in_an_exact_residual() -> None:
+    w = np.linspace(100.0, 400.0, 60)
+    fd = FrequencyData(w, (("y", "u"),), np.ones((1, w.size), complex))
+    sigma = np.full((1, w.size), 1e-3)
+    band = (100.0, 400.0)
+    found = idm._light_modes_left(fd, light_residual(250.0, 0.01, 1.0, w), sigma, band)
+    assert len(found) >= 1
+    near = [f for f in found if abs(f[0] - 250.0) < 1.0]
+    assert len(near) == 1 and near[0][0] == pytest.approx(250.0, rel=1e-6) and near[0][1] == pytest.approx(0.01,
+                                                                                                            rel=1e-4)
+    assert found == sorted(found)
+    # heavily damped, or outside the band: not a light mode left out
+    assert [f for f in idm._light_modes_left(fd, light_residual(250.0, 0.25, 1.0, w), sigma, band)
+            if abs(f[0] - 250.0) < 50.0] == []
+    assert [f for f in idm._light_modes_left(fd, light_residual(250.0, 0.01, 1.0, w), sigma, (100.0, 249.0))
+            if abs(f[0] - 250.0) < 1.0] == []
+    assert [f for f in idm._light_modes_left(fd, light_residual(250.0, 0.01, 1.0, w), sigma, (251.0, 400.0))
+            if abs(f[0] - 250.0) < 1.0] == []
+
+
+def test_light_modes_left_only_beyond_the_noise() -> None:
+    # the weighted misfit 2 sum |r / sigma|^2 against its noise expectation 2 N: a residual at 1.2 times
+    # the noise has an excess and the mode is named; at 0.9 times there is nothing beyond the noise
+    w = np.linspace(100.0, 400.0, 60)
+    fd = FrequencyData(w, (("y", "u"),), np.ones((1, w.size), complex))
+    g = light_residual(250.0, 0.01, 1.0, w)
+    sigma = np.ones(g.shape)
+    unit = math.sqrt(g.size / float(np.sum(np.abs(g) ** 2)))  # scale with sum |r / sigma|^2 = N
+    for ratio, named in ((1.2, True), (0.9, False)):
+        got = idm._light_modes_left(fd, g * unit * math.sqrt(ratio), sigma, (100.0, 400.0))
+        assert any(abs(a - 250.0) < 1.0 for a, _ in got) is named, ratio
+    # too few points for even two pairs (2 F <= 8 K): nothing is tried
+    w4 = w[[10, 20, 30, 40]]
+    fd4 = FrequencyData(w4, (("y", "u"),), np.ones((1, 4), complex))
+    assert idm._light_modes_left(fd4, light_residual(250.0, 0.01, 1.0, w4), np.full((1, 4), 1e-3), (100.0, 400.0)) == []
+    # 2 F = 16 K: four poles are not tried (16 <= 16), two are
+    w8 = np.linspace(200.0, 300.0, 8)
+    fd8 = FrequencyData(w8, (("y", "u"),), np.ones((1, 8), complex))
+    got = idm._light_modes_left(fd8, light_residual(250.0, 0.01, 1.0, w8), np.full((1, 8), 1e-3), (100.0, 400.0))
+    assert len(got) == 1 and got[0][0] == pytest.approx(250.0, rel=1e-6)
+
+
+def small_fit() -> tuple[Any, StateSpace]:
+    A = np.array([[-2.0, -200.0], [200.0, -2.0]])
+    B = np.array([[1.0], [0.0]])
+    C = np.array([[1.0, 0.0]])
+    return idm._Fit(A, B, C, 4, 7, True, "ok", 0.0), StateSpace.from_arrays(A, B, C, inputs=["u"], outputs=["y"])
+
+
+def test_fit_warnings_each_condition() -> None:
+    fit, sys = small_fit()
+    w = np.linspace(150.0, 250.0, 40)
+    G = frequency_response(sys, w).reshape(1, -1)
+    fd = FrequencyData(w, (("y", "u"),), G)
+    noise = SimpleNamespace(sigma=np.full(G.shape, 1e-6 * np.abs(G).max()), level=0.1)
+    poles = [{"omega_n_rad_s": 200.01, "zeta": 0.01, "real": False}]
+    band = (150.0, 250.0)
+
+    def warn(fit: Any = fit, poles: Any = poles, chi2: float | None = 1.0, noise: Any = noise,
+             band: tuple[float, float] = band) -> list[str]:
+        best = idm._Trial(2, fit, sys, SimpleNamespace(chi2_per_dof=chi2), 0.0, 0.0)  # type: ignore[arg-type]
+        return idm._fit_warnings(best, poles, band, fd, noise, ["y"], ["u"])
+
+    assert warn() == []
+    assert warn(chi2=None) == []
+    t = warn(fit=idm._Fit(fit.A, fit.B, fit.C, 4, 7, False, "the reason", 0.0))
+    assert len(t) == 1 and "did not converge (the reason)" in t[0]
+    t = warn(poles=[{"omega_n_rad_s": 300.0, "zeta": 0.05, "real": False}, {"omega_n_rad_s": 120.0, "zeta": 1.0,
+                                                                            "real": True}])
+    assert len(t) == 2 and "pole pair (zeta 0.05) at 300 rad/s" in t[0] and "real pole at 120 rad/s" in t[1]
+    assert "[150, 250]" in t[0]
+    assert warn(poles=[{"omega_n_rad_s": 150.0, "zeta": 0.1, "real": False},
+                       {"omega_n_rad_s": 250.0, "zeta": 0.1, "real": False}]) == []  # the band is closed
+    t = warn(chi2=1.6)
+    assert len(t) == 1 and "misfit is 1.26 times the noise level" in t[0] and "1.6" in t[0]
+    assert warn(chi2=1.4) == []
+    t = warn(noise=SimpleNamespace(sigma=noise.sigma, level=0.31))
+    assert len(t) == 1 and "noise is 0.31 of the response" in t[0]
+    assert warn(noise=SimpleNamespace(sigma=noise.sigma, level=0.29)) == []
+    # a mode under 5 % of the noise energy: the pair named by frequency and damping, a real pole as such
+    t = warn(noise=SimpleNamespace(sigma=np.full(G.shape, 10.0 * np.abs(G).max()), level=0.1))
+    assert len(t) == 1 and "the pair at 200 rad/s (zeta 0.01) carries" in t[0] and "hardly support" in t[0]
+    A = np.array([[-200.0]])
+    rfit = idm._Fit(A, np.array([[1.0]]), np.array([[1.0]]), 2, 1, True, "", 0.0)
+    best = idm._Trial(1, rfit, sys, SimpleNamespace(chi2_per_dof=1.0), 0.0, 0.0)  # type: ignore[arg-type]
+    t = idm._fit_warnings(best, [], band, fd, SimpleNamespace(sigma=np.full(G.shape, 1.0), level=0.1), ["y"], ["u"])
+    assert len(t) == 1 and "the real pole at 200 rad/s carries" in t[0]
+    # the misfit check names a light mode left in the residual (here: the whole response is residual)
+    zero = idm._Fit(fit.A, fit.B, 0.0 * fit.C, 4, 7, True, "", 0.0)
+    zsys = StateSpace.from_arrays(fit.A, fit.B, 0.0 * fit.C, inputs=["u"], outputs=["y"])
+    best = idm._Trial(2, zero, zsys, SimpleNamespace(chi2_per_dof=50.0), 0.0, 0.0)  # type: ignore[arg-type]
+    t = idm._fit_warnings(best, poles, band, fd, noise, ["y"], ["u"])
+    light = [x for x in t if "lightly damped mode near 200 rad/s (zeta about 0.01)" in x]
+    assert len(light) == 1 and "order 2 covers" in light[0]
+
+
+def test_identify_on_a_sub_band_and_a_chosen_input() -> None:
+    # two inputs measured, one chosen; the band cut to [150, 300]
+    G = frequency_response(one_mode(), W).reshape(1, -1)
+    fd = FrequencyData(W, (("y", "u"), ("y", "v")), np.vstack([G, 1e3 * G]), std=1e-6 * np.ones((2, W.size)))
+    before = time.perf_counter()
+    res = identify(fd, 2, inputs=["u"], omega_min_rad_s=150.0, omega_max_rad_s=300.0)
+    after = time.perf_counter()
+    keep = (W >= 150.0) & (W <= 300.0)
+    assert res.band_rad_s == (W[keep][0], W[keep][-1]) and res.model.inputs == ("u",)
+    assert res.fit.n_data == 2 * int(keep.sum()) and 0.0 < res.elapsed_s <= after - before
+    assert pair(res)["omega_n_rad_s"] == pytest.approx(WN, rel=1e-6)
+    np.testing.assert_allclose(frequency_response(res.model, W[keep]).reshape(1, -1), G[:, keep], rtol=1e-5)
+
+
+def test_information_criteria_in_the_weighted_units_of_a_relative_fit() -> None:
+    # relative weighting: chi2_w = 2 sum |w e|^2 / mean((w sigma)^2), the fit's own objective over the noise
+    # variance per real part (E|e|^2 = sigma^2 for the complex error: sigma^2 / 2 each for re and im)
+    fd = data(level=1e-2, std=False, seed=4)
+    res = identify(fd, 2, weighting="relative")
+    g = np.abs(fd.response)
+    w = 1.0 / np.maximum(g, 1e-2 * g.max())
+    e = fd.response - frequency_response(res.model, W).reshape(1, -1)
+    chi2_w = 2.0 * float(np.sum(np.abs(w * e) ** 2)) / float(np.mean((w * res.noise.sigma) ** 2))
+    N = 2 * W.size
+    np.testing.assert_allclose(res.aic, chi2_w + 2 * res.n_params, rtol=1e-6)
+    np.testing.assert_allclose(res.bic, chi2_w + res.n_params * math.log(N), rtol=1e-6)
+
+
+def test_auto_order_with_relative_degree_two_starts_at_two() -> None:
+    fd = data(std=True, w=np.linspace(100.0, 400.0, 40))
+    res = identify(fd, "auto", max_order=3, relative_degree=2)
+    assert [c.order for c in res.candidates] == [2, 3] and res.order == 2 and res.relative_degree == 2
