@@ -323,8 +323,8 @@ def _shared_grid(frfs: dict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]]
     """The one frequency grid every FRF and coherence record shares (each coherence with its FRF)."""
     keys = list(frfs)
     k0, grid, _ = frfs[keys[0]]
-    for chan in keys[1:] + list(cohs):
-        k, w, _ = frfs.get(chan) or cohs[chan]
+    # every record's own grid: a coherence's too, not its FRF's (frfs.get(chan) or cohs[chan] took the FRF's)
+    for (k, w, _), chan in [(frfs[c], c) for c in keys[1:]] + [(cohs[c], c) for c in cohs]:
         if w.shape != grid.shape or not np.allclose(w, grid, rtol=1e-12, atol=0.0):
             raise UffRecordError(
                 f"record[{k}] ({chan[0]}/{chan[1]}) is on a different frequency grid ({w.size} points, "
