@@ -737,14 +737,15 @@ def test_candidate_to_dict() -> None:
 
 
 def test_weights_of_each_kind() -> None:
-    G = np.array([[1.0, 10.0, 1e-4, 100.0], [0.0, 0.0, 0.0, 0.0]], dtype=complex)
+    G = np.array([[1.0, 10.0, 1e-4, 50.0], [0.0, 0.0, 0.0, 0.0]], dtype=complex)
     fd = FrequencyData(np.array([1.0, 2.0, 3.0, 4.0]), (("y", "u"), ("z", "u")), G)
     noise = SimpleNamespace(sigma=np.full(G.shape, 0.5))
     w, used = idm._weights(fd, "relative", noise)  # type: ignore[arg-type]
     assert used == "relative"
-    np.testing.assert_allclose(w, [[1.0, 0.1, 1.0, 0.01], [1.0, 1.0, 1.0, 1.0]], rtol=1e-14)
+    # 1 / max(|G|, 1 % of the channel's peak); a channel of zeros weighs 1
+    np.testing.assert_allclose(w, [[1.0, 0.1, 2.0, 0.02], [1.0, 1.0, 1.0, 1.0]], rtol=1e-14)
     w, used = idm._weights(fd, "auto", noise)  # type: ignore[arg-type]
-    assert used == "relative" and w[0, 2] == 1.0
+    assert used == "relative" and w[0, 2] == 2.0
     w, used = idm._weights(fd, "estimated", noise)  # type: ignore[arg-type]
     assert used == "estimated" and np.all(w == 2.0)
     w, used = idm._weights(fd, "none", noise)  # type: ignore[arg-type]
@@ -931,3 +932,40 @@ def test_auto_order_with_relative_degree_two_starts_at_two() -> None:
     fd = data(std=True, w=np.linspace(100.0, 400.0, 40))
     res = identify(fd, "auto", max_order=3, relative_degree=2)
     assert [c.order for c in res.candidates] == [2, 3] and res.order == 2 and res.relative_degree == 2
+
+
+def test_coherence_weights_are_one_over_the_single_average_sigma() -> None:
+    # sigma^2 = |G|^2 (1 - gamma^2) / (gamma^2 n) with n = 1: the number of averages only scales all alike
+    w = np.linspace(100.0, 400.0, 30)
+    G = frequency_response(one_mode(), w).reshape(1, -1)
+    coh = np.linspace(0.5, 0.9, w.size)[None, :]
+    fd = FrequencyData(w, (("y", "u"),), G, coherence=coh)
+    for kind in ("auto", "std"):
+        wt, used = idm._weights(fd, kind, None)  # type: ignore[arg-type]
+        assert used == "coherence"
+        np.testing.assert_allclose(wt, 1.0 / (np.abs(G) * np.sqrt((1 - coh) / coh)), rtol=1e-12)
+
+
+def test_verify_realisation_refuses_a_changed_response() -> None:
+    sys = one_mode()
+    big = StateSpace.from_arrays(sys.A, 1e6 * sys.B, sys.C, inputs=["u"], outputs=["y"])  # |G| up to about 50
+    fd = data(w=np.linspace(150.0, 250.0, 20))
+    g_max = float(np.abs(frequency_response(big, fd.omega_rad_s)).max())
+    assert g_max > 10.0
+    for rel, ok in ((1e-8, True), (3e-7, True), (3e-6, False), (1e-3, False)):
+        other = StateSpace.from_arrays(big.A, big.B, (1 + rel) * big.C, inputs=["u"], outputs=["y"])
+        if ok:
+            idm._verify_realisation(other, big, fd)
+        else:
+            with pytest.raises(NotConvergedError) as err:
+                idm._verify_realisation(other, big, fd)
+            assert err.value.field == "state_form"
+    idm._verify_realisation(big, big, fd)
+
+
+def test_the_model_states_the_measurement_units() -> None:
+    G = frequency_response(one_mode(), W).reshape(1, -1)
+    fd = FrequencyData(W, (("y", "u"),), G, std=1e-9 * np.ones(G.shape), units={"length": "mm", "force": "kN"})
+    res = identify(fd, 2)
+    assert res.model.units["length"] == "mm" and res.model.units["force"] == "kN"
+    assert res.fit_dict()["units"] == dict(res.model.units)
