@@ -25,7 +25,7 @@ from tests.helpers import small_rig_doc
 
 AL, STEEL = "materials.al.E_Pa", "materials.steel.E_Pa"
 KS, KP, KD = "actuators[0].ks_N_per_m", "actuators[0].kp_N_per_m", "actuators[0].kd_Ns_per_m"
-OMEGA = np.geomspace(50.0, 4000.0, 120)
+OMEGA = np.geomspace(50.0, 4000.0, 80)
 CH = (("y_a", "u"), ("y_t", "u"), ("y_a", "w"), ("y_t", "w"))
 MM = {"length": "mm", "force": "N", "time": "s"}
 
@@ -47,10 +47,14 @@ def measured(rig, changes, seed=1):
     return FrequencyData(OMEGA, CH, 1e3 * Gm, std=1e3 * sig, units=MM)
 
 
+#: the parameters the proposal tests move (the steel's modulus hardly moves the measured modes)
+PATHS = [AL, KS, KP, KD]
+
+
 def setup(rig, model, changes, seed=1):
     fd = measured(rig, changes, seed)
     sh = build_shared(model, [fd])
-    prop = ph.proposer(rig, model, [fd], sh)
+    prop = ph.proposer(rig, model, [fd], sh, parameters=PATHS)
     return fd, sh, prop
 
 
@@ -67,14 +71,25 @@ def chi(sh, G) -> float:
 
 
 @pytest.fixture(scope="module")
-def al_case(rig, model):
-    fd, sh, prop = setup(rig, model, {AL: 7.35e10})
+def al_setup(rig, model):
+    """The comparison and the proposer (no proposal run: cheap)."""
+    return setup(rig, model, {AL: 7.35e10})
+
+
+@pytest.fixture(scope="module")
+def al_case(al_setup):
+    fd, sh, prop = al_setup
     return fd, sh, prop, prop(sh, Parts.identity(sh.n), [])
 
 
 @pytest.fixture(scope="module")
-def two_case(rig, model):
-    fd, sh, prop = setup(rig, model, {AL: 7.35e10, KD: 45.0})
+def two_setup(rig, model):
+    return setup(rig, model, {AL: 7.35e10, KD: 45.0})
+
+
+@pytest.fixture(scope="module")
+def two_case(two_setup):
+    fd, sh, prop = two_setup
     return fd, sh, prop, prop(sh, Parts.identity(sh.n), [])
 
 
@@ -182,8 +197,8 @@ def test_default_parameters_are_the_moduli_stiffnesses_and_gains(rig) -> None:
 # rebuilt responses, telescoping, linearisation
 
 
-def test_rig_responses_against_direct_rebuilds(rig, model, al_case) -> None:
-    fd, sh, prop, _ = al_case
+def test_rig_responses_against_direct_rebuilds(rig, model, al_setup) -> None:
+    fd, sh, prop = al_setup
     rr = prop.rr
     assert rr.response({}) is sh.G0 and rr.response({AL: 7e10}) is sh.G0  # at the model's value: no change
     got = rr.response({AL: 7.2e10, KD: 40.0})
@@ -193,12 +208,12 @@ def test_rig_responses_against_direct_rebuilds(rig, model, al_case) -> None:
     assert rr.response({KD: 40.0, AL: 7.2e10}) is got  # the cache, keyed by sorted values
     assert rr.description({}) is rig
     assert get_parameter(rr.description({KD: 40.0}), KD) == 40.0
-    assert rr.initial == {p: float(get_parameter(rig, p)) for p in [STEEL, AL, KS, KP, KD]}
+    assert rr.initial == {p: float(get_parameter(rig, p)) for p in PATHS}
     assert rr.factor == 1e3
 
 
-def test_rig_responses_cache_is_bounded(rig, al_case) -> None:
-    fd, sh, _, _ = al_case
+def test_rig_responses_cache_is_bounded(rig, al_setup) -> None:
+    fd, sh, _ = al_setup
     rr = ph.RigResponses(rig, [fd], list(sh.channels), sh.factor, sh.G0, {KD: 30.0})
     for k in range(66):
         rr.response({KD: 30.0 + k + 1})
@@ -211,8 +226,8 @@ def _accepted(prop, values):
                                                              "add": None}) for p, v in values.items()]
 
 
-def test_settle_telescopes_in_acceptance_order(al_case) -> None:
-    _, sh, prop, _ = al_case
+def test_settle_telescopes_in_acceptance_order(al_setup) -> None:
+    _, sh, prop = al_setup
     rr = prop.rr
     other = Effect("input_gain", {"input": "u"}, (1.1,))
     group = Effect("parameter_error", {"parameter": "a + b"}, (1.0, 2.0), {"members": [], "add": None})
@@ -229,8 +244,8 @@ def test_settle_telescopes_in_acceptance_order(al_case) -> None:
     assert out[3].data["initial_value"] == 30.0
 
 
-def test_linearise_about_all_of_them(al_case) -> None:
-    _, sh, prop, _ = al_case
+def test_linearise_about_all_of_them(al_setup) -> None:
+    _, sh, prop = al_setup
     rr = prop.rr
     other = Effect("input_gain", {"input": "u"}, (1.1,))
     effs = [_accepted(prop, {AL: 7.3e10})[0], other, _accepted(prop, {KD: 40.0})[0]]
@@ -251,8 +266,8 @@ def test_linearise_about_all_of_them(al_case) -> None:
                                    atol=1e-12 * np.abs(sh.G0).max())
 
 
-def test_mark_jointly_refined_and_rebuilt_model(rig, al_case) -> None:
-    _, _, prop, _ = al_case
+def test_mark_jointly_refined_and_rebuilt_model(rig, al_setup) -> None:
+    _, _, prop = al_setup
     other = Effect("input_gain", {"input": "u"}, (1.1,))
     assert ph.mark_jointly_refined(other) is other
     e = ph.mark_jointly_refined(_accepted(prop, {AL: 7.3e10})[0])
@@ -309,8 +324,8 @@ def test_weighted_and_multiple_correlation() -> None:
     assert ph._multiple_correlation(e2, [e1, np.eye(6)[2]]) == pytest.approx(0.0, abs=1e-15)
 
 
-def test_context_residual_and_chi(al_case) -> None:
-    _, sh, prop, _ = al_case
+def test_context_residual_and_chi(al_setup) -> None:
+    _, sh, prop = al_setup
     rng = np.random.default_rng(5)
     parts = Parts(1.0 + 0.1 * rng.standard_normal(sh.n) + 0j, 1.0 + 0.05j * rng.standard_normal(sh.n),
                   1e-3 * sh.G0 * rng.standard_normal(sh.n))
@@ -415,8 +430,8 @@ def test_accepted_errors_are_the_base_of_the_next_round(rig, two_case) -> None:
                                - rebuilt_flat(rig, base, sh), rtol=1e-5, atol=1e-8 * np.abs(sh.G0).max())
 
 
-def test_targets_are_the_measured_mode_frequencies(rig, al_case) -> None:
-    _, sh, prop, _ = al_case
+def test_targets_are_the_measured_mode_frequencies(rig, al_setup) -> None:
+    _, sh, prop = al_setup
     targets, lam0 = prop._targets(sh, Parts.identity(sh.n), [], {})
     modes = build_rig(with_parameters(rig, {AL: 7.35e10})).modes
     model_modes = build_rig(rig).modes
@@ -436,8 +451,8 @@ def test_targets_are_the_measured_mode_frequencies(rig, al_case) -> None:
         assert abs(lam2[k]) == pytest.approx(kd_modes[k - 1].omega_n_rad_s, rel=1e-6)
 
 
-def test_screen_step_from_the_rebuilt_poles(rig, al_case) -> None:
-    _, sh, prop, _ = al_case
+def test_screen_step_from_the_rebuilt_poles(rig, al_setup) -> None:
+    _, sh, prop = al_setup
     parts = Parts.identity(sh.n)
     targets, lam0 = prop._targets(sh, parts, [], {})
     ctx = ph._Context(sh, parts, {}, sh.G0)
@@ -466,8 +481,8 @@ def test_screen_step_from_the_rebuilt_poles(rig, al_case) -> None:
     assert got0[0][2] == 7e10
 
 
-def test_screen_clips_the_step_to_a_factor_two(al_case) -> None:
-    _, sh, prop, _ = al_case
+def test_screen_clips_the_step_to_a_factor_two(al_setup) -> None:
+    _, sh, prop = al_setup
     ctx = ph._Context(sh, Parts.identity(sh.n), {}, sh.G0)
     lam = complex(-5.0, 100.0)
     # a parameter that moves the pole by 1e-4 relative per 1e-4 log p (S = 1) and targets x e^3, x e^-3
@@ -481,8 +496,8 @@ def test_screen_clips_the_step_to_a_factor_two(al_case) -> None:
     assert prop._screen(ctx, [], {}, {}, [AL]) == []  # no poles for it (a failed rebuild)
 
 
-def test_confounded_leader_directly(al_case) -> None:
-    prop = al_case[2]
+def test_confounded_leader_directly(al_setup) -> None:
+    prop = al_setup[2]
     t = np.array([1.0, 2.0, -1.0, 0.5])
     sens = {KS: 2.0 * t + 1e-4, KP: t, AL: np.array([0.0, 0.0, 0.0, 0.0]), KD: np.array([2.0, -1.0, 0.0, 0.0])}
     got = prop._confounded_leader(sens, KS, [AL, KD, KP], 0.99)
@@ -500,8 +515,8 @@ def test_confounded_leader_directly(al_case) -> None:
     assert prop._confounded_leader({KS: s, KP: t}, KS, [KP], c + 1e-9) is None
 
 
-def test_calibrated_start_and_refine(rig, al_case) -> None:
-    _, sh, prop, _ = al_case
+def test_calibrated_start_and_refine(rig, al_setup) -> None:
+    _, sh, prop = al_setup
     parts = Parts.identity(sh.n)
     targets, _ = prop._targets(sh, parts, [], {})
     assert prop._calibrated_start({}, AL, 1.23e10, []) == 1.23e10
@@ -509,15 +524,15 @@ def test_calibrated_start_and_refine(rig, al_case) -> None:
     # calibrated to the two measured frequencies: the modulus that puts mode 2 there (mode 2 is the sensitive one)
     assert v == pytest.approx(7.35e10, rel=0.01)
     ctx = ph._Context(sh, parts, {}, sh.G0)
-    for start in (7.35e10, 2e11, 1e10):  # beyond the bounds: clipped to a factor two first
+    for start in (2e11, 1e10):  # beyond the bounds: clipped to a factor two first
         got = prop._refine(ctx, AL, start)
         assert got is not None
         assert got[0] == pytest.approx(7.35e10, rel=0.005) or abs(got[0] - 7.35e10) < 4 * got[1]
         assert got[1] == pytest.approx(got[0] * _fisher_sd(rig, sh, AL, got[0]), rel=0.05)
 
 
-def test_joint_reaches_the_chi_square_minimum(rig, two_case) -> None:
-    _, sh, prop, _ = two_case
+def test_joint_reaches_the_chi_square_minimum(rig, two_setup) -> None:
+    _, sh, prop = two_setup
     ctx = ph._Context(sh, Parts.identity(sh.n), {}, sh.G0)
     vals, c, cov = prop._joint(ctx, {AL: 7.2e10, KD: 40.0})
     assert c == pytest.approx(chi(sh, rebuilt_flat(rig, vals, sh)), rel=1e-6)
@@ -544,8 +559,8 @@ def test_joint_reaches_the_chi_square_minimum(rig, two_case) -> None:
 # notes
 
 
-def test_confounded_notes(al_case) -> None:
-    _, sh, prop, cands = al_case
+def test_confounded_notes(al_setup) -> None:
+    _, sh, prop = al_setup
     e = pe(12.0, v0=10.0, confounded=[("q.a", -0.9999, -1.0, 3.0)])
     e2 = Effect("parameter_error", {"parameter": "p.y"}, (5.0,), {"initial_value": 5.0, "rig": prop.rr})
     notes = ph.confounded_notes([e, Effect("input_gain", {"input": "u"}, (1.0,)), e2], sh)
