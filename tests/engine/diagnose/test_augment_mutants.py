@@ -132,11 +132,12 @@ def test_no_effect_is_the_model_itself() -> None:
 def test_gains_multiply_a_column_and_a_row_including_d() -> None:
     m = _model()
     effects = [eff("input_gain", {"input": "u2"}, 1.7), eff("sensor_gain", {"output": "y1"}, -0.6),
-               eff("input_gain", {"input": "u2"}, 0.5)]  # two gains on one input multiply
+               eff("input_gain", {"input": "u2"}, 0.5),  # two gains on one input multiply
+               eff("sensor_gain", {"output": "y1"}, 1.5)]  # and on one output
     aug = am.augment(m, effects, shared(m))
     G = ss_direct(m, W)
     G[:, 1, :] *= 1.7 * 0.5
-    G[0, :, :] *= -0.6
+    G[0, :, :] *= -0.6 * 1.5
     check(aug, G)
     assert aug.model.n_states == 4
 
@@ -570,3 +571,33 @@ def test_verify_compares_every_channel_in_the_shared_order() -> None:
                     sh.channels, sh.levels, sh.outputs, sh.inputs, sh.segments, sh.factor, sh.noise)
     with pytest.raises(NotConvergedError):
         am._verify(aug, [], nan_sh)
+
+
+def _participation(m, sh, wn, theta):
+    lam, R = _eig_mode(m, wn)
+    o = np.array([m.output_index(x) for x in sh.outputs])[sh.out_idx]
+    i = np.array([m.input_index(x) for x in sh.inputs])[sh.in_idx]
+    return Effect("mode_participation", {"mode_index": 1}, tuple(float(v) for v in theta), {
+        "lam": lam, "Rpt": FACTOR * R[o, i], "omega_model_rad_s": abs(lam), "zeta_model": -lam.real / abs(lam),
+        "p": 2, "m": 2, "gauge": 0, "outputs": sh.outputs, "inputs": sh.inputs}), lam, R
+
+
+def test_two_participation_blocks_and_a_later_unmodelled_mode() -> None:
+    """Effects in any order: a gain and participations before the unmodelled mode, one comparison level."""
+    m = _model()
+    sh = shared(m, grids=(np.geomspace(100.0, 1000.0, 31),))
+    p1, lam1, R1 = _participation(m, sh, W1, (210.0, 0.04, 1.2, 0.9, 1.1))
+    p2, lam2, R2 = _participation(m, sh, W2, (530.0, 0.025, 0.7, 1.4, 0.8))
+    um = _unmodeled([800.0, 0.05, 1.0, 2.0, 0.0, 0.0, 0.5, 0.0], outputs=OUTS, inputs=INS)
+    aug = am.augment(m, [eff("sensor_gain", {"output": "y2"}, 1.1), p1, p2, um], sh)
+    s = 1j * W
+    # (y1, y2) x (u1, u2): beta on OUTS = (y2, y1), alpha on INS = (u2, u1)
+    sc1 = np.array([[0.9 * 1.1, 0.9], [1.2 * 1.1, 1.2]])
+    sc2 = np.array([[1.4 * 0.8, 1.4], [0.7 * 0.8, 0.7]])
+    Ru = np.array([[2.0 * 0.5, 2.0], [0.5, 1.0]]) / FACTOR
+    G = (ss_direct(m, W) - pair(R1[:, :, None], lam1, s) + pair((sc1 * R1)[:, :, None], upper(210.0, 0.04), s)
+         - pair(R2[:, :, None], lam2, s) + pair((sc2 * R2)[:, :, None], upper(530.0, 0.025), s)
+         + pair(Ru[:, :, None], upper(800.0, 0.05), s))
+    G[1] *= 1.1
+    check(aug, G, rtol=1e-8)
+    assert aug.model.states == ("x1", "x2", "x3", "x4") + tuple(f"mode{k}_{p}" for k in (1, 2, 3) for p in ("re", "im"))
