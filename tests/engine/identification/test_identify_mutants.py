@@ -201,12 +201,12 @@ def test_pick_level() -> None:
 
 def test_magnitude_range() -> None:
     G = np.ones((1, W.size), dtype=complex)
-    for scale in (1e-100, 1e100):
+    for scale in (1e-100, 1.0, 1e100):
         check_magnitudes(FrequencyData(W, (("y", "u"),), scale * G))
-    for scale in (0.0, 0.99e-100, 1.01e100):
+    for scale, why in ((0.0, "zero on every chosen channel"), (0.99e-100, "rescale"), (1.01e100, "rescale")):
         with pytest.raises(InvalidParameterError) as err:
             check_magnitudes(FrequencyData(W, (("y", "u"),), scale * G))
-        assert err.value.field == "channels"
+        assert err.value.field == "channels" and why in err.value.detail
 
 
 def test_fit_dict_carries_every_field_of_the_report() -> None:
