@@ -36,14 +36,15 @@ def test_to_dict_maps_each_figure_and_nulls_the_non_finite() -> None:
     assert c2.to_dict() == {"output": "a", "input": "b", "nrmse": None, "fit_percent": 0.2,
                             "db_rms": None, "phase_rms_deg": None}
     m = FitMetrics(nrmse=1.0, fit_percent=2.0, db_rms=3.0, phase_rms_deg=4.0, per_channel=(c,),
-                   n_data=12, n_params=5, aic=6.0, bic=7.0, chi2=8.0, chi2_per_dof=math.inf, noise_nrmse=9.0)
+                   n_data=12, n_params=5, aic=6.0, bic=7.0, chi2=8.0, chi2_per_dof=0.5, noise_nrmse=9.0)
     assert m.to_dict() == {
         "nrmse": 1.0, "fit_percent": 2.0, "db_rms": 3.0, "phase_rms_deg": 4.0,
         "per_channel": [c.to_dict()], "n_data": 12, "n_params": 5, "aic": 6.0, "bic": 7.0,
-        "chi2": 8.0, "chi2_per_dof": None, "noise_nrmse": 9.0,
+        "chi2": 8.0, "chi2_per_dof": 0.5, "noise_nrmse": 9.0,
     }
     m2 = FitMetrics(nrmse=math.inf, fit_percent=-math.inf, db_rms=math.nan, phase_rms_deg=math.inf,
-                    per_channel=(), n_data=2, aic=math.inf, bic=-math.inf, chi2=math.nan, noise_nrmse=math.inf)
+                    per_channel=(), n_data=2, aic=math.inf, bic=-math.inf, chi2=math.nan, chi2_per_dof=math.inf,
+                    noise_nrmse=math.inf)
     assert m2.to_dict() == {
         "nrmse": None, "fit_percent": None, "db_rms": None, "phase_rms_deg": None, "per_channel": [],
         "n_data": 2, "n_params": None, "aic": None, "bic": None, "chi2": None, "chi2_per_dof": None,
@@ -60,6 +61,11 @@ def test_db_error_clips_an_exact_zero_at_1e_12_of_the_larger_peak() -> None:
     # the model's peak (10) is the larger: floor 1e-11
     m = fit_metrics(one_channel([1.0, 0.0]), np.array([[10.0, 10.0]]))
     ref = math.sqrt((20.0**2 + 240.0**2) / 2)
+    assert m.db_rms == pytest.approx(ref, rel=1e-12)
+    assert m.per_channel[0].db_rms == pytest.approx(ref, rel=1e-12)
+    # the data's peak (10) is the larger: floor 1e-11 for the model's zero
+    m = fit_metrics(one_channel([10.0, 1.0]), np.array([[5.0, 0.0]]))
+    ref = math.sqrt(((20 * math.log10(0.5)) ** 2 + 220.0**2) / 2)
     assert m.db_rms == pytest.approx(ref, rel=1e-12)
     assert m.per_channel[0].db_rms == pytest.approx(ref, rel=1e-12)
     # the model zero at one point: clipped at 2e-12 (the data's peak 2), -234 dB there
@@ -121,6 +127,13 @@ def test_small_and_zero_channels() -> None:
     m = fit_metrics(z, np.array([[0.0, 0.01, 0.0]]), noise=sigma)
     assert m.nrmse == math.inf and m.fit_percent == -math.inf and m.noise_nrmse == math.inf
     assert m.chi2 == pytest.approx(2 * (0.01 / 0.1) ** 2, rel=1e-12)
+    # data and model both zero: no dB or phase error (not NaN)
+    m = fit_metrics(z, np.zeros((1, 3)))
+    assert m.db_rms == 0.0 and m.phase_rms_deg == 0.0 and m.per_channel[0].db_rms == 0.0
+    # a measurement whose sum |G|^2 is below 1: the noise floor is still finite
+    small = FrequencyData(w, (("a", "u"),), np.array([[0.1, 0.2, 0.3j]]))
+    m = fit_metrics(small, np.array([[0.1, 0.2, 0.3j]]), noise=SimpleNamespace(sigma=np.full((1, 3), 0.01)))
+    assert m.noise_nrmse == pytest.approx(math.sqrt(3e-4 / 0.14), rel=1e-12)
 
 
 def test_noise_weights_only_the_shared_rows() -> None:
@@ -174,6 +187,7 @@ def test_refusals_name_the_field() -> None:
     with pytest.raises(DimensionMismatchError) as e:
         fit_metrics(fd, np.ones((2, 3)))
     assert e.value.field == "model_response"
+    assert "(2, 3)" in e.value.detail and "(2, 2)" in e.value.detail
     with pytest.raises(DimensionMismatchError):
         fit_metrics(fd, np.ones((2,)))
     with pytest.raises(UnknownChannelError) as e:
@@ -194,14 +208,14 @@ def two_by_two(units: dict[str, str] | None = None) -> StateSpace:
 
 
 def test_model_response_on_converts_units_and_keeps_only_full_name_matches() -> None:
-    sys = two_by_two({"length": "mm", "force": "kN"})
+    sys = two_by_two({"length": "mm", "force": "N"})
     w = np.array([5.0, 20.0])
     chans = (("y_a", "w"), ("y_t", "w"), ("y_t", "u"), ("y_a", "z"), ("q", "u"), ("v_a", "u"))
     fd = FrequencyData(w, chans, np.ones((6, 2), dtype=complex),
-                       units={"length": "um", "force": "N", "time": "s"})
+                       units={"length": "um", "force": "kN", "time": "s"})
     assert shared_channels(sys, fd) == [0, 1, 2, 5]
     g = model_response_on(sys, fd)
-    factor = 1e-3 / 1e-6 * (1.0 / 1e3)  # mm -> um (1e3), per kN -> per N (1e-3)
+    factor = 1e6  # 1 mm/N = 1e3 um/N = 1e6 um/kN
     for f, om in enumerate(w):
         ref = direct_response(sys, 1j * om) * factor
         assert g[0, f] == pytest.approx(ref[0, 1], rel=1e-10)
@@ -214,3 +228,4 @@ def test_model_response_on_converts_units_and_keeps_only_full_name_matches() -> 
     with pytest.raises(UnknownChannelError) as e:
         model_response_on(sys, FrequencyData(w, (("q", "w"), ("y_a", "z")), np.ones((2, 2), dtype=complex)))
     assert e.value.field == "channels"
+    assert "y_a" in e.value.detail and "q/w" in e.value.detail
