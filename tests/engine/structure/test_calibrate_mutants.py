@@ -312,6 +312,7 @@ def test_frf_parameter_at_its_given_bound(rig: RigDescription) -> None:
     ([E], [1.0, 2.0], "bounds"),
     ([3], None, "parameters[0]"),
     (E, None, "parameters"),
+    ([{"path": E, "lower": 5e10, "upper": 8e10}, "materials.nope.E_Pa"], None, "parameters[1]"),
 ])
 def test_frf_refusals(rig: RigDescription, parameters: Any, bounds: Any, field: str) -> None:
     fd = _measured(rig, {}, 13)
@@ -549,3 +550,23 @@ def test_frf_intervals_against_a_direct_gauss_newton_covariance(rig: RigDescript
     np.testing.assert_allclose(res.correlation[0][1], cov[0, 1] / (sd[0] * sd[1]), atol=1e-3)
     np.testing.assert_allclose(np.sum(r(np.log(p)) ** 2), res.chi_square_after, rtol=1e-9)
     assert res.noise_source == "std" and res.noise_scale == 1.0 and res.confounded == ()
+
+
+def test_frf_coherence_noise_and_the_count_of_rig_builds(rig: RigDescription, monkeypatch: pytest.MonkeyPatch) -> None:
+    import app.engine.structure.calibrate as cal
+    from app.engine.core.fdata import FrequencyData
+
+    fd = _measured(rig, {KD: 0.8}, 15)
+    coh = FrequencyData(fd.omega_rad_s, fd.channels, fd.response, coherence=np.full(fd.response.shape, 0.98))
+    builds = []
+
+    def counting(desc: RigDescription) -> Any:
+        builds.append(desc)
+        return build_rig(desc)
+
+    monkeypatch.setattr(cal, "build_rig", counting)
+    res = cal.calibrate_frf(rig, [coh], [KD], n_averages=20)
+    # a coherence column with its number of averages is a given noise level: no scaling
+    assert res.noise_source == "coherence" and res.noise_scale == 1.0
+    # the optimiser's rig builds: every build but the starting rig's and the fitted rig's
+    assert res.n_evaluations == len(builds) - 2 > 1
