@@ -497,3 +497,225 @@ def test_a_range_through_zero_gain_passes_the_open_loop_poles() -> None:
     assert L.fallback_gains == 0
     for k, row in zip(L.gains, L.poles, strict=True):
         assert same_set_error(row, closed_loop(sys.A, sys.B[:, 0], sys.C[0], 0.0, k)) < 1e-9
+
+
+# ------------------------------------------------------------------ _sweep's refinement, on known branches
+
+
+class LineTracker:
+    """A stand-in for ``_Tracker`` with known branches s_j(K) = a_j + b_j K (kappa = K).
+
+    Its continuation step is exact (s + (K1 - K0) b) but reports failure for a step wider than
+    ``max_step`` or ending on a gain in ``bad`` (then it returns NaN poles, which must not be
+    used); ``direct`` gives the exact poles in reversed order, as a dense eig may. So the gains
+    ``_sweep`` returns follow from its documented construction alone: a failed step is halved,
+    a step's depth is log2 of the interval's width over its own, and at depth ``max_depth`` (or
+    at the gain limit) the poles come from the direct solve, assigned to the branches by their
+    Euler predictions.
+    """
+
+    def __init__(self, a, b, max_step: float = np.inf, bad: tuple[float, ...] = ()) -> None:  # noqa: ANN001
+        from types import SimpleNamespace
+
+        self.a = np.asarray(a, dtype=complex)
+        self.b = np.asarray(b, dtype=complex)
+        self.max_step, self.bad = max_step, bad
+        self.loop = SimpleNamespace(all_open_loop=lambda: self.a.copy(), fixed=np.zeros(0, dtype=complex))
+        self.fallbacks = 0
+
+    def kappa_of(self, k: float) -> float:
+        return float(k)
+
+    def exact(self, k: float) -> np.ndarray:
+        return self.a + self.b * k
+
+    def tangent(self, s: np.ndarray, kappa: float) -> np.ndarray:
+        return self.b.copy()
+
+    def step(self, s, t, k0: float, k1: float):  # noqa: ANN001, ANN201
+        ok = k1 - k0 <= self.max_step and k1 not in self.bad
+        return (s + (k1 - k0) * t if ok else np.full_like(s, np.nan)), t.copy(), ok
+
+    def direct(self, gain: float) -> np.ndarray:
+        return self.exact(gain)[::-1].copy()
+
+
+def sweep_of(tr: LineTracker, gains, **kw):  # noqa: ANN001, ANN003, ANN201
+    from app.engine.stability.rootlocus import _sweep
+
+    g, poles, inserted = _sweep(tr, np.asarray(gains, dtype=float), **kw)
+    for k, row in zip(g, poles, strict=True):
+        np.testing.assert_allclose(row, tr.exact(k), rtol=0, atol=1e-12)
+    return g, inserted
+
+
+A_LINE, B_LINE = [0.5 + 1j, -2.0], [1.0 - 0.5j, 0.25]
+
+
+def test_sweep_halves_a_step_until_continuation_accepts_it() -> None:
+    tr = LineTracker(A_LINE, B_LINE, max_step=1.0 / 8.0)
+    g, inserted = sweep_of(tr, [0.0, 1.0])
+    np.testing.assert_array_equal(g, np.arange(9) / 8.0)
+    assert inserted == 7 and tr.fallbacks == 0
+    # the default depth limit is 7 halvings: a step of 2**-7 of the interval is still tried
+    tr = LineTracker(A_LINE, B_LINE, max_step=1.0 / 128.0)
+    g, inserted = sweep_of(tr, [0.0, 1.0])
+    np.testing.assert_array_equal(g, np.arange(129) / 128.0)
+    assert inserted == 127 and tr.fallbacks == 0
+    tr = LineTracker(A_LINE, B_LINE, max_step=1.0 / 128.0)
+    g, inserted = sweep_of(tr, [0.0, 1.0], max_depth=6)  # 2**-6 fails, taken from the direct solve
+    np.testing.assert_array_equal(g, np.arange(65) / 64.0)
+    assert inserted == 63 and tr.fallbacks == 64
+
+
+@pytest.mark.parametrize("gains", [[0.0, 1.0], [0.0, 0.5, 1.0], [-1.0, 0.0, 1.0], [0.25, 1.0, 3.0]])
+def test_sweep_a_gain_failing_from_every_start_is_approached_to_the_depth_limit(gains: list[float]) -> None:
+    """The step to K = 1 fails from every gain: halvings from the interval's start towards it,
+    w / 2, w / 4, ... up to w / 2**7 short of it (the depth of a step is its width's, also when
+    retried from an accepted midpoint), then the dense solve at K = 1."""
+    tr = LineTracker(A_LINE, B_LINE, bad=(1.0,))
+    g, inserted = sweep_of(tr, gains)
+    i = gains.index(1.0)
+    lo, w = gains[i - 1], 1.0 - gains[i - 1]
+    approach = 1.0 - w * 2.0 ** -np.arange(1, 8)
+    expected = np.concatenate([gains[:i], approach, gains[i:]])
+    np.testing.assert_allclose(g, expected, rtol=0, atol=1e-15)
+    assert g[i] == 0.5 * (lo + 1.0)
+    assert inserted == 7 and tr.fallbacks == 1
+    # without refinement the failed step is the dense solve at once
+    tr = LineTracker(A_LINE, B_LINE, bad=(1.0,))
+    g, inserted = sweep_of(tr, gains, max_depth=0)
+    np.testing.assert_array_equal(g, gains)
+    assert inserted == 0 and tr.fallbacks == 1
+
+
+def test_sweep_refines_each_interval_on_its_own() -> None:
+    tr = LineTracker(A_LINE, B_LINE, bad=(1.0, 4.0))
+    g, inserted = sweep_of(tr, [0.0, 1.0, 4.0])
+    expected = np.concatenate([[0.0], 1.0 - 2.0 ** -np.arange(1, 8), [1.0],
+                               4.0 - 3.0 * 2.0 ** -np.arange(1, 8), [4.0]])
+    np.testing.assert_allclose(g, expected, rtol=0, atol=1e-15)
+    assert inserted == 14 and tr.fallbacks == 2
+
+
+def test_sweep_inserts_at_most_max_inserted_gains() -> None:
+    """gains.size + max_inserted gains at most: past the limit a failed step is the direct solve."""
+    tr = LineTracker(A_LINE, B_LINE, max_step=1.0 / 8.0)
+    g, inserted = sweep_of(tr, [0.0, 1.0], max_inserted=2)
+    np.testing.assert_array_equal(g, [0.0, 0.25, 0.5, 1.0])
+    assert inserted == 2 and tr.fallbacks == 3
+    tr = LineTracker(A_LINE, B_LINE, max_step=1.0 / 8.0)
+    g, inserted = sweep_of(tr, [0.0, 1.0], max_inserted=0)
+    np.testing.assert_array_equal(g, [0.0, 1.0])
+    assert inserted == 0 and tr.fallbacks == 1
+
+
+def test_sweep_at_adjacent_floats_takes_the_direct_solve() -> None:
+    """No midpoint between two neighbouring floating-point gains: the failed step is not halved."""
+    k1 = float(np.nextafter(1.0, 2.0))
+    tr = LineTracker(A_LINE, B_LINE, bad=(k1,))
+    g, inserted = sweep_of(tr, [0.0, 1.0, k1])
+    np.testing.assert_array_equal(g, [0.0, 1.0, k1])
+    assert inserted == 0 and tr.fallbacks == 1
+
+
+@pytest.mark.parametrize("g0", [1.0, 2.5, -1.5])
+def test_sweep_starting_away_from_zero_continues_from_the_open_loop_poles(g0: float) -> None:
+    """The first gain's poles come from a sweep from K = 0 (refined too: steps of at most 1/4),
+    whose gains are not returned; only the requested range's insertions are counted."""
+    tr = LineTracker(A_LINE, B_LINE, max_step=0.25)
+    g, inserted = sweep_of(tr, [g0, g0 + 1.0])
+    np.testing.assert_allclose(g, g0 + np.arange(5) / 4.0, rtol=0, atol=1e-15)
+    assert inserted == 3 and tr.fallbacks == 0
+
+
+@pytest.mark.parametrize(("a", "b"), [([5 + 1j, -3 - 3j], [-4 - 3j, 1j]), ([-6 + 3j, 4 - 1j], [1.0, -3 + 1j])])
+def test_sweep_fallback_assigns_the_direct_poles_by_the_euler_prediction(a, b) -> None:  # noqa: ANN001
+    """At K = 2 (from 1) each branch gets the root nearest s + (K1 - K0) ds/dK; the branches are
+    chosen so that the roots nearest the poles at K = 1 (or a prediction with another step) are
+    the other branch's."""
+    tr = LineTracker(a, b, bad=(2.0,))
+    g, _ = sweep_of(tr, [0.0, 1.0, 2.0], max_depth=0)
+    np.testing.assert_array_equal(g, [0.0, 1.0, 2.0])
+    assert tr.fallbacks == 1
+
+
+# ------------------------------------------------------------------ _direct_check on known eigenvalues
+
+
+def direct_check_of(diag, gains, poles, count):  # noqa: ANN001, ANN201
+    """_direct_check for A(K) = diag + K e1 e1^T, whose eigenvalues are the diagonal with the
+    first entry moved by K (exact in floating point)."""
+    from app.engine.stability.rootlocus import _direct_check
+
+    e1 = np.zeros(len(diag))
+    e1[0] = 1.0
+    tr = _Tracker(RankOneLoop.build(np.diag(np.asarray(diag, dtype=float)), e1, e1.copy()), lambda k: float(k), None)
+    return _direct_check(tr, np.asarray(gains, dtype=float), np.asarray(poles, dtype=complex), count)
+
+
+def test_direct_check_error_is_relative_to_the_pole_above_one() -> None:
+    # |dp| / max(|p|, 1): 3e-10 at -0.5 (absolute below 1), 2e-9 at -10 (2e-10 relative)
+    worst, ratio, n = direct_check_of([-0.5, -10.0], [0.0], [[-0.5 + 3e-10, -10.0 + 2e-9]], None)
+    assert worst == pytest.approx(3e-10, rel=1e-5) and ratio == pytest.approx(0.3, rel=1e-5) and n == 1
+    worst, ratio, _ = direct_check_of([-0.5, -10.0], [0.0], [[-0.5, -10.0 + 6e-9]], None)
+    assert worst == pytest.approx(6e-10, rel=1e-5) and ratio == pytest.approx(0.6, rel=1e-5)
+
+
+def test_direct_check_loosens_the_tolerance_for_poles_within_1e3_of_another() -> None:
+    # -10 and -10.005: 5e-3 apart, within 1e-3 |p| = 1e-2: tolerance CLUSTER_RTOL = 1e-7
+    worst, ratio, _ = direct_check_of([-10.0, -10.005, -1.0], [0.0], [[-10.0 + 5e-7, -10.005, -1.0]], None)
+    assert worst == pytest.approx(5e-8, rel=1e-5) and ratio == pytest.approx(0.5, rel=1e-5)
+    # -1 and -3 are 2 apart: the tolerance stays 1e-9 for both
+    worst, ratio, _ = direct_check_of([-1.0, -3.0], [0.0], [[-1.0, -3.0 + 1.5e-9]], None)
+    assert worst == pytest.approx(5e-10, rel=1e-5) and ratio == pytest.approx(0.5, rel=1e-5)
+
+
+def test_direct_check_samples_count_spread_gains_including_both_ends() -> None:
+    gains = np.arange(10.0)
+    poles = np.array([[-1.0 + k, -3.0] for k in gains], dtype=complex)
+    poles[3, 1] += 3e-10   # checked with 4 gains (rows 0, 3, 6, 9): 1e-10 relative
+    poles[9, 1] += 6e-10   # the last gain: 2e-10
+    poles[4, 1] += 3e-3    # not among the 4
+    worst, ratio, n = direct_check_of([-1.0, -3.0], gains, poles, 4)
+    assert n == 4 and worst == pytest.approx(2e-10, rel=1e-5) and ratio == pytest.approx(0.2, rel=1e-5)
+    worst, _, n = direct_check_of([-1.0, -3.0], gains, poles, 2)  # the two ends
+    assert n == 2 and worst == pytest.approx(2e-10, rel=1e-5)
+    for count in (None, 10, 25):  # every gain
+        worst, ratio, n = direct_check_of([-1.0, -3.0], gains, poles, count)
+        assert n == 10 and worst == pytest.approx(1e-3, rel=1e-5) and ratio == pytest.approx(1e6, rel=1e-5)
+
+
+# ------------------------------------------------------------------ transmission_zeros
+
+
+def test_transmission_zeros_of_a_badly_scaled_realisation() -> None:
+    """(s + 2) / ((s + 1)(s + 3)(s + 5)) in the coordinates T x, T = diag(1, 1e4, 1e-4): the
+    balancing must be a similarity of the whole channel (A, b, c)."""
+    A, B, C, _ = scipy.signal.tf2ss([1.0, 2.0], np.poly([-1.0, -3.0, -5.0]))
+    T = np.diag([1.0, 1e4, 1e-4])
+    Ti = np.diag(1.0 / np.diag(T))
+    np.testing.assert_allclose(transmission_zeros(T @ A @ Ti, T @ B[:, 0], C[0] @ Ti), [-2.0], rtol=1e-10)
+    # with a feedthrough: 3 (s + 2)(s + 7) / ((s + 1)(s + 4)), b and c of very different sizes
+    A, B, C, D = scipy.signal.tf2ss(np.poly([-2.0, -7.0]) * 3.0, np.poly([-1.0, -4.0]))
+    T = np.diag([1e3, 1e-2])
+    Ti = np.diag(1.0 / np.diag(T))
+    z = transmission_zeros(T @ A @ Ti, 1e5 * T @ B[:, 0], 1e-3 * C[0] @ Ti, 1e2 * float(D[0, 0]))
+    np.testing.assert_allclose(np.sort(z.real), [-7.0, -2.0], rtol=1e-10)
+    assert z.size == 2
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.01])
+def test_transmission_zeros_beyond_1e6_times_the_norm_of_a_count_as_infinite(scale: float) -> None:
+    """A = diag(-1, -2) scale (||A|| = 2 scale); c1 / (s + scale) + c2 / (s + 2 scale) with
+    c1 + c2 = 1 has its one zero at -(2 c1 + c2) scale: kept at 0.5e6 ||A||, dropped at 2e6 ||A||
+    (also for ||A|| < 1: the norm is not floored at 1)."""
+    A = np.diag([-1.0, -2.0]) * scale
+    for factor, kept in ((0.5e6, True), (2e6, False)):
+        Z = factor * 2.0 * scale
+        c1 = (Z - scale) / scale
+        z = transmission_zeros(A, [1.0, 1.0], [c1, 1.0 - c1])
+        if kept:
+            np.testing.assert_allclose(z, [-Z], rtol=1e-8)
+        else:
+            assert z.size == 0
