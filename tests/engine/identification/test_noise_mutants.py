@@ -96,6 +96,21 @@ def test_annihilators_at_degree_8_on_a_high_band_stay_accurate() -> None:
         assert np.all(np.abs(np.sum(a * poly[idx], axis=1)) < 1e-8 * np.max(np.abs(poly[idx]), axis=1))
 
 
+@pytest.mark.parametrize("degree", [3, 5, 8])
+def test_annihilators_stay_exact_on_a_fine_wide_grid(degree: int) -> None:
+    # 1500 points over 20..1500 rad/s: each window is centred on its own mean and scaled by its
+    # own span; a basis centred elsewhere (or scaled otherwise) loses digits at degree 3 and more
+    w = np.linspace(20.0, 1500.0, 1500)
+    a = annihilators(w, degree)
+    q = degree + 2
+    idx = np.arange(a.shape[0])[:, None] + np.arange(q)[None, :]
+    win = w[idx]
+    x = (win - win[:, :1]) / (win[:, -1:] - win[:, :1])  # each window on [0, 1]
+    for p in range(degree + 1):
+        assert np.max(np.abs(np.sum(a * x**p, axis=1))) < 1e-11
+    np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, rtol=1e-12)
+
+
 def test_log_iqr_and_smooth_power_by_hand() -> None:
     # numpy's default (linear) quantiles of 0.1 .. 0.4: 0.175 and 0.325; non-positive values dropped
     z = np.array([0.3, -1.0, 0.1, 0.0, 0.4, 0.2])
@@ -186,17 +201,18 @@ def test_a_zero_channel_gets_the_absolute_floor_and_an_infinite_level() -> None:
 def test_std_floor_is_relative_to_each_channels_peak() -> None:
     w = np.linspace(1.0, 4.0, 4)
     y = np.array([[2.0, -2.0, 1.0j, 0.5], [0.0, 0.0, 0.0, 0.0], [0.3, 0.1, 0.1, 0.1]], dtype=complex)
-    std = np.array([[1e-20, 0.5, 1e-20, 1e-20], [1e-20, 1e-20, 0.25, 1e-20], [0.2, 0.2, 0.2, 0.2]])
+    std = np.array([[1e-20, 0.5, 1e-20, 1e-20], [1e-20, 1e-20, 0.25, 1e-20], [0.2, 1e-20, 0.2, 0.2]])
     fd = FrequencyData(w, (("a", "u"), ("b", "u"), ("c", "u")), y, std=std,
                        coherence=np.full(y.shape, 0.5))
     est = estimate_noise(fd)  # std preferred over coherence
-    expect = np.array([[2e-9, 0.5, 2e-9, 2e-9], [1e-9, 1e-9, 0.25, 1e-9], [0.2, 0.2, 0.2, 0.2]])
+    # the floor is 1e-9 of the channel's peak (also below 1: 3e-10), 1e-9 for a zero channel
+    expect = np.array([[2e-9, 0.5, 2e-9, 2e-9], [1e-9, 1e-9, 0.25, 1e-9], [0.2, 3e-10, 0.2, 0.2]])
     np.testing.assert_allclose(est.sigma, expect, rtol=1e-12)
     assert est.source == "std" and est.model == "given" and est.n_averages is None
     assert not est.sigma.flags.writeable and est.sigma.dtype == np.float64
     assert est.per_channel[1] == math.inf
     assert est.per_channel[0] == pytest.approx(math.sqrt(np.sum(expect[0] ** 2) / 9.25), rel=1e-12)
-    assert est.per_channel[2] == pytest.approx(math.sqrt(0.16 / 0.12), rel=1e-12)
+    assert est.per_channel[2] == pytest.approx(math.sqrt((0.12 + 9e-20) / 0.12), rel=1e-12)
     assert est.level == pytest.approx(math.sqrt(np.sum(expect**2) / 9.37), rel=1e-12)
     assert est.level_abs == pytest.approx(math.sqrt(np.mean(expect**2)), rel=1e-12)
     d = est.to_dict()
@@ -210,6 +226,9 @@ def test_std_floor_is_relative_to_each_channels_peak() -> None:
     assert ez.level == math.inf and ez.per_channel == (math.inf,)
     assert ez.to_dict()["level"] is None and ez.to_dict()["per_channel"] == [None]
     assert ez.level_abs == pytest.approx(0.1, rel=1e-12)
+    # a measurement whose sum |G|^2 is below 1 has a finite level
+    sm = FrequencyData(w, (("a", "u"),), np.full((1, 4), 0.1 + 0j), std=np.full((1, 4), 0.01))
+    assert estimate_noise(sm).level == pytest.approx(0.1, rel=1e-12)
 
 
 def test_coherence_with_averages_clips_and_needs_no_roughness() -> None:
@@ -259,7 +278,7 @@ def test_averages_from_roughness_match_the_construction_and_skip_coherent_window
     est = estimate_noise(fd, degree=2)
     n_ref = averages_reference(y, coh, w, 2)
     assert est.n_averages == pytest.approx(n_ref, rel=1e-9)
-    assert est.n_averages_estimated is True and est.source == "coherence"
+    assert est.n_averages_estimated is True and est.source == "coherence" and est.model == "coherence"
     shape2 = np.abs(y) ** 2 * (1 - coh) / coh
     np.testing.assert_allclose(
         est.sigma, np.maximum(np.sqrt(shape2 / n_ref), 1e-9 * np.max(np.abs(y), axis=1, keepdims=True)), rtol=1e-9)
@@ -272,6 +291,7 @@ def test_coherence_without_roughness_is_refused() -> None:
     with pytest.raises(InvalidParameterError) as e:
         estimate_noise(FrequencyData(w, (("y", "u"),), cubic + 0.1j * np.sin(7 * w), coherence=np.ones((1, 12))))
     assert e.value.field == "coherence"
+    assert e.value.detail == "the coherence is 1 everywhere and the data shows no roughness; give std"
     # exact cubic data: the coherence has a shape but the data no roughness (median 0)
     exact = np.zeros((1, 12), dtype=complex)
     with pytest.raises(InvalidParameterError) as e:
@@ -285,30 +305,32 @@ def test_refusals_and_bounds() -> None:
     for bad in (0, 0.0, -2.0, math.inf, math.nan):
         with pytest.raises(InvalidParameterError) as e:
             estimate_noise(fd, n_averages=bad)
-        assert e.value.field == "n_averages"
+        assert e.value.field == "n_averages" and e.value.detail == "n_averages must be a positive number"
     assert estimate_noise(fd, n_averages=1e-3).source == "estimated"  # positive is enough
     with pytest.raises(InvalidParameterError) as e:
         estimate_noise(fd, method="roughness")  # type: ignore[arg-type]
     assert e.value.field == "method"
+    assert e.value.detail == "method must be auto, std, coherence or estimated, not 'roughness'"
     for bad_degree in (-1, 9):
         with pytest.raises(InvalidParameterError) as e:
             estimate_noise(fd, degree=bad_degree)
-        assert e.value.field == "degree"
+        assert e.value.field == "degree" and e.value.detail == "degree must lie in 0..8"
     # exactly degree + 6 points is enough, one fewer is not
     assert estimate_noise(fd, degree=3).source == "estimated"
     with pytest.raises(InvalidParameterError) as e:
         estimate_noise(fd, degree=4)
     assert e.value.field == "omega_rad_s"
+    assert e.value.detail == "estimating the noise from the data needs at least 10 frequencies; the measurement has 9"
     long = FrequencyData(np.linspace(1.0, 10.0, 14), (("y", "u"),),
                          (np.sin(np.arange(14.0)) + 1j * np.cos(np.arange(14.0) ** 2))[None, :])
     assert estimate_noise(long, degree=8).source == "estimated"
     assert estimate_noise(long, degree=0).source == "estimated"
     with pytest.raises(InvalidParameterError) as e:
         estimate_noise(fd, method="coherence")
-    assert e.value.field == "coherence"
+    assert e.value.field == "coherence" and e.value.detail == "the measurement has no coherence column"
     with pytest.raises(InvalidParameterError) as e:
         estimate_noise(fd, method="std")
-    assert e.value.field == "std"
+    assert e.value.field == "std" and e.value.detail == "the measurement has no std column"
     # forced coherence with a std column present uses the coherence
     fd2 = FrequencyData(w, (("y", "u"),), fd.response, std=np.ones((1, 9)), coherence=np.full((1, 9), 0.5))
     est = estimate_noise(fd2, method="coherence", n_averages=2)
@@ -321,3 +343,14 @@ def test_noise_estimate_to_dict_keys() -> None:
                       source="coherence", model="coherence", n_averages=12.5, n_averages_estimated=True)
     assert e.to_dict() == {"level": 0.1, "level_abs": None, "per_channel": [0.2, None], "source": "coherence",
                            "model": "coherence", "n_averages": 12.5, "n_averages_estimated": True}
+
+
+def test_piecewise_constant_data_at_degree_0_has_no_roughness_in_either_model() -> None:
+    # degree 0: windows of 2 points; a spike every 5 points leaves 3 of every 5 windows exactly
+    # zero (0, 0) but with local power (the spike within 2 points): both medians are 0, so no
+    # division by a zero rho^2 (a RuntimeWarning, an error here), sigma is the floor, additive
+    w = np.arange(1.0, 41.0)
+    y = np.where(np.arange(40) % 5 == 0, 1.0, 0.0).astype(complex)
+    est = estimate_noise(FrequencyData(w, (("y", "u"),), y[None, :]), degree=0)
+    assert est.model == "additive"
+    np.testing.assert_array_equal(est.sigma, 1e-9)
