@@ -1,0 +1,385 @@
+"""Mutation-driven tests of app.engine.synthesis.lmi (docs/testing.md).
+
+Each LMI on plants of one or two states, against closed forms: with the gain fixed at
+zero (Y = 0) the bounded real lemma's optimum is the H-infinity norm |c b / a| of
+c b / (s - a), the H2 LMI's the squared H2 norm (c b)^2 / (2 |a|), the positive-real
+LMI's -2 min Re g; the region LMIs are feasible exactly when the poles are in the region;
+state and output feedback optima against the Riccati-based syntheses of SLICOT
+(python-control's hinfsyn/h2syn) and the reconstructed controller's closed loop.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import control
+import cvxpy as cp
+import numpy as np
+import pytest
+import scipy.linalg
+
+from app.engine.core.errors import InfeasibleError, InvalidParameterError, NotConvergedError
+from app.engine.synthesis import lmi
+from app.engine.synthesis.plant import plant_from_arrays
+from tests.engine.synthesis.synthesis_cases import to_control
+
+
+def _first_order(a: float, b1: float, c1: float, d11: float = 0.0, b2: float = 1.0, d12: float = 0.0) -> Any:
+    return plant_from_arrays([[a]], [[b1]], [[b2]], [[c1]], [[1.0]], D11=[[d11]], D12=[[d12]])
+
+
+def _min(obj: Any, cons: list[Any]) -> float:
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    assert lmi.solve(prob, "clarabel", "test") == "optimal"
+    return float(prob.value)
+
+
+def test_he_and_sym() -> None:
+    M = np.array([[1.0, 2.0], [5.0, 3.0]])
+    np.testing.assert_array_equal(lmi.he(M), [[2.0, 7.0], [7.0, 6.0]])
+    np.testing.assert_array_equal(lmi.sym(M), [[1.0, 3.5], [3.5, 3.0]])
+
+
+@pytest.mark.parametrize("a,b,c,d", [(-2.0, 3.0, 1.0, 0.0), (-0.5, 1.0, -2.0, 0.0), (-1.0, 1.0, 1.0, 5.0)])
+def test_bounded_real_lemma_gives_the_hinf_norm(a: float, b: float, c: float, d: float) -> None:
+    p = _first_order(a, b, c, d)
+    v = lmi.StateFeedbackVars(p)
+    gamma = cp.Variable()
+    g = _min(gamma, [lmi.brl(v, p.main_channel(), gamma, 1e-9), v.Y == 0, v.X >> 1e-9])
+    # |c b / (j w - a) + d| is largest at w = 0 (d >= 0, c b / -a of the same sign) or at infinity
+    want = max(abs(c * b / -a + d), abs(d))
+    np.testing.assert_allclose(g, want, rtol=1e-5)
+
+
+def test_bounded_real_lemma_with_several_channels() -> None:
+    # w in R^2, z in R^3 (non-square: the identity blocks must be nw and nz)
+    A = np.array([[-1.0, 4.0], [-4.0, -1.0]])
+    B1 = np.array([[1.0, 0.5], [0.0, 1.0]])
+    C1 = np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]])
+    D11 = np.array([[0.1, 0.0], [0.0, 0.0], [0.0, 0.2]])
+    p = plant_from_arrays(A, B1, [[0.0], [1.0]], C1, np.eye(2), D11=D11)
+    v = lmi.StateFeedbackVars(p)
+    gamma = cp.Variable()
+    g = _min(gamma, [lmi.brl(v, p.main_channel(), gamma, 1e-9), v.Y == 0, v.X >> 1e-9])
+    want = control.linfnorm(control.ss(A, B1, C1, D11))[0]
+    np.testing.assert_allclose(g, want, rtol=1e-5)
+
+
+@pytest.mark.parametrize("a,b,c", [(-2.0, 3.0, 1.0), (-0.5, 1.0, -2.0)])
+def test_h2_lmi_gives_the_squared_h2_norm(a: float, b: float, c: float) -> None:
+    p = _first_order(a, b, c)
+    v = lmi.StateFeedbackVars(p)
+    Z = cp.Variable((1, 1), symmetric=True)
+    val = _min(cp.trace(Z), lmi.h2(v, p.main_channel(), Z, 1e-9) + [v.Y == 0])
+    np.testing.assert_allclose(val, (c * b) ** 2 / (2 * abs(a)), rtol=1e-5)
+
+
+def test_h2_lmi_with_several_channels_against_the_gramian() -> None:
+    A = np.array([[-1.0, 4.0], [-4.0, -1.0]])
+    B1 = np.array([[1.0, 0.5], [0.0, 1.0]])
+    C1 = np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 1.0]])
+    p = plant_from_arrays(A, B1, [[0.0], [1.0]], C1, np.eye(2))
+    v = lmi.StateFeedbackVars(p)
+    Z = cp.Variable((3, 3), symmetric=True)
+    val = _min(cp.trace(Z), lmi.h2(v, p.main_channel(), Z, 1e-9) + [v.Y == 0])
+    W = scipy.linalg.solve_continuous_lyapunov(A, -B1 @ B1.T)
+    np.testing.assert_allclose(val, np.trace(C1 @ W @ C1.T), rtol=1e-5)
+
+
+def test_h2_refuses_feedthrough() -> None:
+    p = _first_order(-1.0, 1.0, 1.0, d11=1e-6)
+    v = lmi.StateFeedbackVars(p)
+    with pytest.raises(InvalidParameterError) as exc:
+        lmi.h2(v, p.main_channel(), cp.Variable((1, 1), symmetric=True), 1e-9)
+    assert exc.value.field == "plant.D11" and "zero closed-loop feedthrough" in exc.value.detail
+    # a feedthrough of 1e-13 is zero
+    lmi.h2(v, _first_order(-1.0, 1.0, 1.0, d11=1e-13).main_channel(), cp.Variable((1, 1), symmetric=True), 1e-9)
+
+
+def test_h2_state_feedback_optimum_is_the_lq_riccati() -> None:
+    # dx = a x + w + u, z = [x; r u]: the optimal H2 state feedback is the LQ gain with Q = 1, R = r^2,
+    # ||T||_2^2 = trace(B1^T P B1) = P (Riccati)
+    a, r = 1.0, 0.5
+    p = plant_from_arrays([[a]], [[1.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], D12=[[0.0], [r]])
+    v = lmi.StateFeedbackVars(p)
+    Z = cp.Variable((2, 2), symmetric=True)
+    val = _min(cp.trace(Z), lmi.h2(v, p.main_channel(), Z, 1e-9))
+    P = scipy.linalg.solve_continuous_are([[a]], [[1.0]], [[1.0]], [[r * r]])[0, 0]
+    np.testing.assert_allclose(val, P, rtol=1e-4)
+    np.testing.assert_allclose(v.gain(), [[-P / (r * r)]], rtol=1e-3)
+
+
+def test_state_feedback_gain_is_y_x_inverse() -> None:
+    p = plant_from_arrays(np.eye(2), np.ones((2, 1)), np.ones((2, 2)), np.ones((1, 2)), np.eye(2))
+    v = lmi.StateFeedbackVars(p)
+    assert v.size == 2 and v.X.shape == (2, 2) and v.Y.shape == (2, 2)
+    v.X.value = np.array([[2.0, 0.5], [0.5, 1.0]])
+    v.Y.value = np.array([[1.0, 3.0], [-1.0, 0.0]])
+    np.testing.assert_allclose(v.gain(), v.Y.value @ np.linalg.inv(v.X.value), rtol=1e-12)
+
+
+def test_positive_real_lmi_gives_the_minimum_real_part() -> None:
+    # g = c b / (s - a) + d with c b = -1, a = -2: Re g is smallest at w = 0, g(0) = -1/2 + d
+    for d in (0.0, 0.2):
+        p = plant_from_arrays([[-2.0]], [[1.0]], [[1.0]], [[-1.0]], [[1.0]], D11=[[d]], cutting=(0, 0))
+        v = lmi.StateFeedbackVars(p)
+        eta = cp.Variable()
+        val = _min(eta, [lmi.positive_real(v, p.cutting, eta, 1e-9), v.Y == 0, v.X >> 1e-9])
+        np.testing.assert_allclose(val, -2.0 * (-0.5 + d), rtol=1e-5)
+    # a lightly damped mode: eta* = -2 min Re g, g = 1 / (s^2 + 2 s + 1e4)
+    A = np.array([[0.0, 1.0], [-100.0, -2.0]])
+    p = plant_from_arrays(A, [[0.0], [1.0]], [[0.0], [1.0]], [[1.0, 0.0]], np.eye(2), cutting=(0, 0))
+    v = lmi.StateFeedbackVars(p)
+    eta = cp.Variable()
+    val = _min(eta, [lmi.positive_real(v, p.cutting, eta, 1e-9), v.Y == 0, v.X >> 1e-9])
+    w = np.linspace(0.0, 30.0, 300001)
+    re = (1.0 / (100.0 - w ** 2 + 2j * w)).real
+    np.testing.assert_allclose(val, -2.0 * re.min(), rtol=1e-5)
+
+
+def _region_feasible(A: np.ndarray, omega0: float = 1.0, **kw: Any) -> bool:
+    n = A.shape[0]
+    p = plant_from_arrays(A, np.ones((n, 1)), np.ones((n, 1)), np.ones((1, n)), np.eye(n))
+    v = lmi.StateFeedbackVars(p)
+    cons = list(lmi.regions(v, omega0, kw.get("min_damping"), kw.get("min_decay_rate"),
+                            kw.get("max_natural_frequency_rad_s"), 1e-7).values())
+    prob = cp.Problem(cp.Minimize(0), cons + [v.Y == 0, v.X >> np.eye(n), v.X << 1e6 * np.eye(n)])
+    try:
+        lmi.solve(prob, "clarabel", "region")
+    except InfeasibleError:
+        return False
+    return True
+
+
+def test_region_names() -> None:
+    p = plant_from_arrays([[-1.0]], [[1.0]], [[1.0]], [[1.0]], [[1.0]])
+    v = lmi.StateFeedbackVars(p)
+    assert set(lmi.regions(v, 1.0, 0.5, 1.0, 2.0, 1e-9)) == {"min_damping", "min_decay_rate",
+                                                               "max_natural_frequency_rad_s"}
+    assert lmi.regions(v, 1.0, None, None, None, 1e-9) == {}
+    assert set(lmi.regions(v, 1.0, None, 1.0, None, 1e-9)) == {"min_decay_rate"}
+
+
+def test_decay_rate_region() -> None:
+    A = np.array([[-3.0, 5.0], [-5.0, -3.0]])  # poles -3 +- 5j
+    assert _region_feasible(A, min_decay_rate=2.5)
+    assert not _region_feasible(A, min_decay_rate=3.5)
+    # in scaled time: the rate is divided by omega0 (A is then the scaled matrix)
+    assert _region_feasible(A, omega0=2.0, min_decay_rate=5.0)
+    assert not _region_feasible(A, omega0=2.0, min_decay_rate=7.0)
+
+
+def test_natural_frequency_region() -> None:
+    A = np.array([[-3.0, 4.0], [-4.0, -3.0]])  # |lambda| = 5
+    assert _region_feasible(A, max_natural_frequency_rad_s=5.5)
+    assert not _region_feasible(A, max_natural_frequency_rad_s=4.5)
+    assert _region_feasible(A, omega0=10.0, max_natural_frequency_rad_s=55.0)
+    assert not _region_feasible(A, omega0=10.0, max_natural_frequency_rad_s=45.0)
+
+
+def test_damping_region() -> None:
+    A = np.array([[-3.0, 4.0], [-4.0, -3.0]])  # zeta = 3 / 5 = 0.6
+    assert _region_feasible(A, min_damping=0.55)
+    assert not _region_feasible(A, min_damping=0.65)
+    # a real pole has zeta = 1; an undamped-ish pole fails any positive damping
+    assert _region_feasible(np.array([[-1.0]]), min_damping=0.99)
+    assert not _region_feasible(np.array([[-0.01, 1.0], [-1.0, -0.01]]), min_damping=0.05)
+    assert _region_feasible(np.array([[-0.1, 1.0], [-1.0, -0.1]]), min_damping=0.05)
+
+
+def test_gain_bound_in_original_units() -> None:
+    # dx = x + u is stabilised by u = k x only for k < -1: |K| > 1 is needed
+    p = plant_from_arrays([[1.0]], [[1.0]], [[1.0]], [[1.0]], [[1.0]])
+
+    def feasible(kappa: float, Su: float, T: float) -> tuple[bool, float]:
+        # the plant in the scaled coordinates x = T x_s, u = Su u_s (time unscaled)
+        sp = plant_from_arrays([[1.0]], [[1.0 / T]], [[Su / T]], [[T]], [[T]])
+        v = lmi.StateFeedbackVars(sp)
+        mu = cp.Variable()
+        cons = [lmi.sym(v.AX() + v.AX().T) << -1e-6 * np.eye(1)] + lmi.gain_bound(v, kappa, np.array([[Su]]),
+                                                                                   np.array([[T]]), mu)
+        prob = cp.Problem(cp.Minimize(0), cons)
+        try:
+            lmi.solve(prob, "clarabel", "gain bound")
+        except InfeasibleError:
+            return False, math.nan
+        K = Su * v.gain()[0, 0] / T  # original units: K = Su Ks T^-1
+        return True, K
+
+    del p
+    for Su, T in ((1.0, 1.0), (0.5, 3.0), (4.0, 0.2)):
+        ok, K = feasible(1.3, Su, T)
+        assert ok and abs(K) <= 1.3 * (1 + 1e-6) and K < -1.0
+        assert not feasible(0.8, Su, T)[0]
+
+
+def test_gain_bound_with_two_controls() -> None:
+    # two inputs, nu = 2: the bound is on ||K||_2 with the nu x nu identity
+    A = np.array([[1.0, 0.0], [0.0, 1.0]])
+    p = plant_from_arrays(A, np.eye(2), np.eye(2), np.eye(2), np.eye(2))
+    v = lmi.StateFeedbackVars(p)
+    mu = cp.Variable()
+    cons = [lmi.sym(v.AX() + v.AX().T) << -1e-6 * np.eye(2)] + lmi.gain_bound(v, 1.5, np.eye(2), np.eye(2), mu)
+    lmi.solve(cp.Problem(cp.Minimize(0), cons), "clarabel", "gain bound")
+    K = v.gain()
+    assert np.linalg.norm(K, 2) <= 1.5 * (1 + 1e-6)
+    assert np.max(np.linalg.eigvals(A + K).real) < 0
+
+
+def test_h2_feedthrough() -> None:
+    p = plant_from_arrays([[-1.0]], [[1.0, 0.0]], [[1.0]], [[1.0], [0.0]], [[1.0], [2.0]],
+                          D11=[[0.0, 0.0], [0.0, 0.0]], D12=[[0.0], [1.0]], D21=[[1.0, 0.0], [0.0, 1.0]])
+    np.testing.assert_array_equal(lmi.h2_feedthrough(p), np.zeros((1, 2)))
+    # D11 = D12 [0.5] D21 solvable: Dhat = -0.5 [[1, 0]] ...
+    q = plant_from_arrays([[-1.0]], [[1.0, 0.0]], [[1.0]], [[1.0], [0.0]], [[1.0], [2.0]],
+                          D11=[[0.0, 0.0], [3.0, -1.5]], D12=[[0.0], [1.0]], D21=[[2.0, -1.0], [0.0, 0.0]])
+    Dh = lmi.h2_feedthrough(q)
+    np.testing.assert_allclose(q.D11 + q.D12 @ Dh @ q.D21, 0.0, atol=1e-12)
+    np.testing.assert_allclose(Dh, [[-1.5, 0.0]], atol=1e-12)
+    r = plant_from_arrays([[-1.0]], [[1.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], D11=[[1.0], [0.0]],
+                          D12=[[0.0], [1.0]], D21=[[1.0]])
+    with pytest.raises(InvalidParameterError) as exc:
+        lmi.h2_feedthrough(r)
+    assert exc.value.field == "plant.D11" and "H2 is infinite for every controller" in exc.value.detail
+    # a residual relative to |D11| above 1: a large D11 solvable to rounding passes
+    s = plant_from_arrays([[-1.0]], [[1.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], D11=[[0.0], [3e8]],
+                          D12=[[0.0], [7.0]], D21=[[3.0]])
+    np.testing.assert_allclose(lmi.h2_feedthrough(s), [[-3e8 / 21.0]], rtol=1e-12)
+
+
+def _of_problem(p: Any, method: str, backoff: float = 0.05) -> tuple[float, lmi.OutputFeedbackVars]:
+    """The LMI optimum, and the variables of a second solve at (1 + backoff) times it (an
+    interior point, from which the controller is reconstructed as the design does)."""
+    fixed = lmi.h2_feedthrough(p) if method == "h2" else None
+    v = lmi.OutputFeedbackVars(p, fixed_D=fixed)
+    if method == "hinf":
+        gamma = cp.Variable()
+        # the bounded real lemma with a positive definite closed-loop Lyapunov matrix
+        val = _min(gamma, [lmi.brl(v, p.main_channel(), gamma, 1e-9), lmi.sym(v.lyap()) >> 1e-9 * np.eye(v.size)])
+    else:
+        Z = cp.Variable((p.nz, p.nz), symmetric=True)
+        val = _min(cp.trace(Z), lmi.h2(v, p.main_channel(), Z, 1e-9))
+    v2 = lmi.OutputFeedbackVars(p, fixed_D=fixed)
+    t = cp.Variable()
+    n = p.n
+    box = [v2.X << 1e4 * np.eye(n), v2.Y << 1e4 * np.eye(n), t <= 1.0]
+    if method == "hinf":
+        cons = [lmi.brl(v2, p.main_channel(), val * (1 + backoff), t), lmi.sym(v2.lyap()) >> t * np.eye(v2.size)]
+    else:
+        Z2 = cp.Variable((p.nz, p.nz), symmetric=True)
+        cons = lmi.h2(v2, p.main_channel(), Z2, t) + [cp.trace(Z2) <= val * (1 + backoff)]
+    prob = cp.Problem(cp.Maximize(t), cons + box)
+    lmi.solve(prob, "clarabel", "back-off")
+    assert t.value > 0
+    return val, v2
+
+
+def _closed_loop(p: Any, Ak: np.ndarray, Bk: np.ndarray, Ck: np.ndarray, Dk: np.ndarray) -> control.StateSpace:
+    A = np.block([[p.A + p.B2 @ Dk @ p.C2, p.B2 @ Ck], [Bk @ p.C2, Ak]])
+    B = np.vstack([p.B1 + p.B2 @ Dk @ p.D21, Bk @ p.D21])
+    C = np.hstack([p.C1 + p.D12 @ Dk @ p.C2, p.D12 @ Ck])
+    D = p.D11 + p.D12 @ Dk @ p.D21
+    return control.ss(A, B, C, D)
+
+
+def _of_plant() -> Any:
+    # unstable first-order plant, a noisy measurement, a weighted control
+    return plant_from_arrays([[1.0]], [[1.0, 0.0]], [[1.0]], [[1.0], [0.0]], [[1.0]],
+                             D12=[[0.0], [1.0]], D21=[[0.0, 1.0]])
+
+
+def test_output_feedback_hinf_optimum_and_controller() -> None:
+    p = _of_plant()
+    g, v = _of_problem(p, "hinf")
+    assert v.size == 2
+    # the optimum is the infimum over stabilising controllers: the Riccati (SLICOT) controller
+    # cannot do better, and the controller reconstructed at 1.05 times it achieves that level
+    K, _, _, _ = control.hinfsyn(to_control(p), 1, 1)
+    ref = _closed_loop(p, K.A, K.B, K.C, K.D)
+    assert np.max(np.linalg.eigvals(ref.A).real) < 0
+    assert control.linfnorm(ref)[0] >= g * (1 - 1e-5)
+    Ak, Bk, Ck, Dk = v.controller()
+    cl = _closed_loop(p, Ak, Bk, Ck, Dk)
+    assert np.max(np.linalg.eigvals(cl.A).real) < 0
+    assert g * (1 - 1e-6) <= control.linfnorm(cl)[0] <= 1.05 * g * (1 + 1e-6)
+
+
+def test_output_feedback_h2_optimum_is_the_riccati_h2syn() -> None:
+    p = _of_plant()
+    val, v = _of_problem(p, "h2")
+    K = control.h2syn(to_control(p), 1, 1)
+    cl_ref = _closed_loop(p, K.A, K.B, K.C, K.D)
+    h2_ref = float(np.sqrt(np.trace(cl_ref.C @ scipy.linalg.solve_continuous_lyapunov(cl_ref.A, -cl_ref.B @ cl_ref.B.T)
+                                    @ cl_ref.C.T)))
+    np.testing.assert_allclose(math.sqrt(val), h2_ref, rtol=1e-4)
+    Ak, Bk, Ck, Dk = v.controller()
+    np.testing.assert_array_equal(Dk, np.zeros((1, 1)))   # the fixed Dhat
+    cl = _closed_loop(p, Ak, Bk, Ck, Dk)
+    assert np.max(np.linalg.eigvals(cl.A).real) < 0
+    W = scipy.linalg.solve_continuous_lyapunov(cl.A, -cl.B @ cl.B.T)
+    assert h2_ref ** 2 * (1 - 1e-4) <= np.trace(cl.C @ W @ cl.C.T) <= 1.05 * val * (1 + 1e-6)
+
+
+def test_output_feedback_with_two_states_and_feedthrough() -> None:
+    # D21 and D11 non-zero exercise the channel's D21 terms; a 2-state plant with two measurements
+    A = np.array([[0.0, 1.0], [2.0, -1.0]])
+    p = plant_from_arrays(A, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0], [0.0, 0.0]],
+                          [[1.0, 0.0], [0.0, 1.0]], D11=[[0.1, 0.0, 0.0], [0.0, 0.0, 0.0]], D12=[[0.0], [1.0]],
+                          D21=[[0.0, 1.0, 0.0], [0.5, 0.0, 1.0]])
+    g, v = _of_problem(p, "hinf")
+    cl = _closed_loop(p, *v.controller())
+    assert np.max(np.linalg.eigvals(cl.A).real) < 0
+    assert g * (1 - 1e-6) <= control.linfnorm(cl)[0] <= 1.05 * g * (1 + 1e-6)
+    K, _, _, _ = control.hinfsyn(to_control(p), 2, 1)
+    assert control.linfnorm(_closed_loop(p, K.A, K.B, K.C, K.D))[0] >= g * (1 - 1e-5)
+
+
+def test_controller_reconstruction_refuses_singular_i_minus_xy() -> None:
+    p = _of_plant()
+    v = lmi.OutputFeedbackVars(p)
+    for var, val in ((v.X, [[2.0]]), (v.Y, [[0.5]]), (v.Ah, [[0.0]]), (v.Bh, [[0.0]]), (v.Ch, [[0.0]]),
+                     (v.Dh, [[0.0]])):
+        var.value = np.array(val)
+    with pytest.raises(NotConvergedError) as exc:
+        v.controller()
+    assert exc.value.field == "controller" and "I - X Y is singular" in exc.value.detail
+
+
+def test_lyapunov_block_of_output_feedback() -> None:
+    p = plant_from_arrays(-np.eye(2), np.ones((2, 1)), np.ones((2, 1)), np.ones((1, 2)), np.ones((1, 2)))
+    v = lmi.OutputFeedbackVars(p)
+    v.X.value = np.array([[2.0, 0.1], [0.1, 3.0]])
+    v.Y.value = np.array([[5.0, 0.0], [0.0, 7.0]])
+    np.testing.assert_allclose(v.lyap().value, np.block([[v.X.value, np.eye(2)], [np.eye(2), v.Y.value]]))
+    assert v.size == 4 and v.Bh.shape == (2, 1) and v.Ch.shape == (1, 2) and v.Dh.shape == (1, 1)
+
+
+def test_solve_statuses() -> None:
+    x = cp.Variable()
+    with pytest.raises(InfeasibleError) as exc:
+        lmi.solve(cp.Problem(cp.Minimize(x), [x >= 1, x <= 0]), "clarabel", "what")
+    assert exc.value.field == "constraints" and exc.value.detail == "what: the LMIs are infeasible"
+    with pytest.raises(NotConvergedError) as exc2:
+        lmi.solve(cp.Problem(cp.Minimize(x), [x <= 0]), "clarabel", "what")
+    assert exc2.value.field == "solver" and "is not 'optimal'" in exc2.value.detail and "what:" in exc2.value.detail
+    prob = cp.Problem(cp.Minimize(x), [x >= 1.5])
+    assert lmi.solve(prob, "clarabel", "what") == "optimal"
+    np.testing.assert_allclose(x.value, 1.5, rtol=1e-7)
+    prob = cp.Problem(cp.Minimize(x), [x >= 1.5])
+    assert lmi.solve(prob, "scs", "what") == "optimal"
+    np.testing.assert_allclose(x.value, 1.5, rtol=1e-5)
+    with pytest.raises(KeyError):
+        lmi.solve(prob, "mosek", "what")
+
+
+def test_solve_tolerance_reaches_the_solver() -> None:
+    # a tight tolerance gives the optimum of an SDP to about that tolerance
+    X = cp.Variable((2, 2), symmetric=True)
+    C = np.array([[2.0, 1.0], [1.0, 3.0]])
+    prob = cp.Problem(cp.Minimize(cp.trace(C @ X)), [X >> np.eye(2)])
+    lmi.solve(prob, "clarabel", "sdp", tol=1e-10)
+    np.testing.assert_allclose(prob.value, 5.0, rtol=1e-9)
+    prob2 = cp.Problem(cp.Minimize(cp.trace(C @ X)), [X >> np.eye(2)])
+    lmi.solve(prob2, "scs", "sdp", tol=1e-9)
+    np.testing.assert_allclose(prob2.value, 5.0, rtol=1e-7)
