@@ -601,3 +601,27 @@ def test_two_participation_blocks_and_a_later_unmodelled_mode() -> None:
     G[1] *= 1.1
     check(aug, G, rtol=1e-8)
     assert aug.model.states == ("x1", "x2", "x3", "x4") + tuple(f"mode{k}_{p}" for k in (1, 2, 3) for p in ("re", "im"))
+
+
+def test_names_units_and_the_chains_state_order() -> None:
+    """The model's own channel names and units are kept; in an input chain the lag's state comes before
+    the Pade states (as the names say)."""
+    m0 = _model()
+    m = StateSpace.from_arrays(m0.A, m0.B, m0.C, m0.D, ["force", "shaker"], ["tip", "base"],
+                               {"length": "mm", "force": "N", "time": "s"})
+    ren = {"y1": "tip", "y2": "base", "u1": "force", "u2": "shaker"}
+    chans = tuple((ren[o], ren[i]) for o, i in CHANNELS)
+    sh = shared(m, channels=chans, outs=tuple(ren[o] for o in OUTS), ins=tuple(ren[i] for i in INS))
+    effects = [eff("actuator_lag", {"input": "force"}, np.log(800.0)), eff("time_delay", {"input": "force"}, 1e-3)]
+    aug = am.augment(m, effects, sh, pade_order=2)
+    for ss in (aug.model, aug.delay_free):
+        assert ss.inputs == ("force", "shaker") and ss.outputs == ("tip", "base")
+        assert ss.units == {"length": "mm", "force": "N", "time": "s"}
+    st = aug.model.states
+    assert st == ("x1", "x2", "x3", "x4", "lag_force", "pade_force_1", "pade_force_2")
+    k = st.index("lag_force")
+    # the lag's state: dx = -wb x + wb u, driven by the input itself
+    assert aug.model.A[k, k] == pytest.approx(-800.0) and aug.model.B[k].tolist() == pytest.approx([800.0, 0.0])
+    assert np.all(aug.model.A[k, 4:][np.arange(3) != 0] == 0.0)
+    # the Pade states are driven by the lag's state, not by the input
+    assert np.all(aug.model.B[5:] == 0.0) and np.any(aug.model.A[5:, k] != 0.0)
