@@ -541,6 +541,12 @@ def test_realise_gives_the_pole_residue_response_with_balanced_blocks() -> None:
     assert A[4, 4] == -30.0 and np.count_nonzero(A) == 9
     for sl in (slice(0, 2), slice(2, 4), slice(4, 5)):
         assert np.linalg.norm(B[sl]) == pytest.approx(np.linalg.norm(C[:, sl]), rel=1e-12)
+    # the balance holds for small directions and residues too (norms far below 1)
+    A, B, C = idm._realise(LAM, SIG, 1e-3 * BC, 1e-4 * BR, 1e-5 * CC, 1e-6 * CR)
+    np.testing.assert_allclose(ss_response(A, B, C, S),
+                               pole_residue(S, LAM, SIG, 1e-3 * BC, 1e-4 * BR, 1e-5 * CC, 1e-6 * CR), rtol=1e-11)
+    for sl in (slice(0, 2), slice(2, 4), slice(4, 5)):
+        assert np.linalg.norm(B[sl]) == pytest.approx(np.linalg.norm(C[:, sl]), rel=1e-12)
     # only pairs, and only real poles
     A, B, C = idm._realise(LAM[:1], np.zeros(0), BC[:1], np.zeros((0, 3)), CC[:, :1], np.zeros((2, 0)))
     np.testing.assert_allclose(ss_response(A, B, C, S),
