@@ -302,6 +302,7 @@ def test_frf_parameter_at_its_given_bound(rig: RigDescription) -> None:
     res = calibrate_frf(rig, [fd], [{"path": E, "lower": 5e10, "upper": 8e10}])
     p = res.to_dict()["parameters"][0]
     assert p["value"] == pytest.approx(8e10, rel=1e-9) and p["at_bound"] is True
+    assert res.converged  # a fit ending on a bound has converged (whichever tolerance stopped it)
     res = calibrate_frf(rig, [fd], [E], bounds={E: [5e10, 8e10]})
     assert res.values[0] == pytest.approx(8e10, rel=1e-9) and res.lower == (5e10,) and res.upper == (8e10,)
 
@@ -570,3 +571,33 @@ def test_frf_coherence_noise_and_the_count_of_rig_builds(rig: RigDescription, mo
     assert res.noise_source == "coherence" and res.noise_scale == 1.0
     # the optimiser's rig builds: every build but the starting rig's and the fitted rig's
     assert res.n_evaluations == len(builds) - 2 > 1
+
+
+def test_frf_evaluation_limit_raises_not_converged(rig: RigDescription) -> None:
+    fd = _measured(rig, {E: 1.3}, 16)
+    with pytest.raises(NotConvergedError) as err:
+        calibrate_frf(rig, [fd], [E], max_evaluations=1)
+    assert err.value.field == "parameters" and "1 model evaluations" in err.value.detail
+
+
+def test_frf_given_noise_is_not_rescaled_by_a_misfit(rig: RigDescription) -> None:
+    # the data come from a damping change, the fit moves only E: the residual is well above the
+    # stated noise, which is still not rescaled (only an estimated noise is)
+    fd = _measured(rig, {KD: 0.9}, 17)
+    res = calibrate_frf(rig, [fd], [E])
+    assert res.chi_square_after / (2 * res.n_points - 1) > 1.5
+    assert res.noise_source == "std" and res.noise_scale == 1.0
+    G0 = channel_matrix(build_rig(rig).model, W)
+    np.testing.assert_allclose(res.chi_square_before, 2 * np.sum(np.abs((fd.response - G0) / fd.std) ** 2), rtol=1e-9)
+    p = res.values[0]
+
+    def r(logp: float) -> np.ndarray:
+        x = (fd.response - channel_matrix(build_rig(with_parameters(rig, {E: float(np.exp(logp))})).model, W)) / fd.std
+        return np.sqrt(2.0) * np.concatenate([x.real.ravel(), x.imag.ravel()])
+
+    h = 1e-4
+    j = (r(np.log(p) + h) - r(np.log(p) - h)) / (2 * h)
+    # (J^T J)^-1 unscaled (the solver's forward-difference Jacobian differs by about 2 %; scaling would add
+    # a factor sqrt(chi2 / dof) > 1.2)
+    np.testing.assert_allclose(res.std[0], p / np.linalg.norm(j), rtol=0.05)
+    assert res.converged and "termination condition is satisfied" in res.message
