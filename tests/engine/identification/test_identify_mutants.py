@@ -547,6 +547,12 @@ def test_realise_gives_the_pole_residue_response_with_balanced_blocks() -> None:
                                pole_residue(S, LAM, SIG, 1e-3 * BC, 1e-4 * BR, 1e-5 * CC, 1e-6 * CR), rtol=1e-11)
     for sl in (slice(0, 2), slice(2, 4), slice(4, 5)):
         assert np.linalg.norm(B[sl]) == pytest.approx(np.linalg.norm(C[:, sl]), rel=1e-12)
+    # two real poles after the pairs: each on its own diagonal entry
+    sig2, Br2, Cr2 = np.array([-30.0, -7.0]), np.vstack([BR, [[1.0, 0.2, -0.5]]]), np.column_stack([CR, [0.3, 0.9]])
+    A, B, C = idm._realise(LAM, sig2, BC, Br2, CC, Cr2)
+    np.testing.assert_allclose(ss_response(A, B, C, S), pole_residue(S, LAM, sig2, BC, Br2, CC, Cr2), rtol=1e-11)
+    np.testing.assert_allclose(np.diag(A)[4:], [-30.0, -7.0])
+    assert np.count_nonzero(A) == 10
     # only pairs, and only real poles
     A, B, C = idm._realise(LAM[:1], np.zeros(0), BC[:1], np.zeros((0, 3)), CC[:, :1], np.zeros((2, 0)))
     np.testing.assert_allclose(ss_response(A, B, C, S),
