@@ -287,3 +287,93 @@ def test_a_coherence_on_another_grid_than_its_frf_is_refused() -> None:
     assert e.field == "record[2].x"
     e = refused(uff58() + uff58(rsp=("", 11, 1)) + coh58() + coh58(rsp=("", 11, 1), x=(1.0, 2.0, 12.25)))
     assert e.field == "record[4].x"
+
+
+def test_labels() -> None:
+    from app.engine.io.uff import _label
+
+    assert _label(None) == "" and _label("  NONE ") == "" and _label("none") == "" and _label(" mm ") == "mm"
+    assert _label(3) == "3"
+
+
+def test_a_one_point_record_is_read() -> None:
+    fd = read(uff58(x=(5.0,), data=(2 - 1j,)))
+    np.testing.assert_allclose(fd.omega_rad_s, [2 * math.pi * 5.0], rtol=1e-15)
+    np.testing.assert_allclose(fd.response[0], [(2 - 1j) * 1e-3], rtol=1e-15)
+
+
+def test_the_refusals_name_the_record_the_values_and_the_channels() -> None:
+    e = refused(uff58(x=(1.5, 2.0, 1.0)))
+    assert "record[1]" in e.detail and "(1 follows 2)" in e.detail
+    e = refused(uff58(x=(-1.0, 2.0, 12.25)))
+    assert "record[1]" in e.detail and "-1" in e.detail
+    e = refused(uff58(absc_spec=17))
+    assert e.detail.startswith("record[1]: ")
+    for over, needle in (({"absc_spec": 19}, "19"), ({"absc_unit": "kHz"}, "'kHz'"), ({"ord_spec": 9}, "9"),
+                         ({"den_spec": 8}, "8"), ({"ord_unit": "furlong"}, "'furlong'"), ({"den_unit": "dyn"}, "'dyn'"),
+                         ({"ord_unit": "mm/N", "den_unit": "kN"}, "'kN'"), ({"func_type": 99}, "99"),
+                         ({"ord_unit": "NONE"}, "record[1]"), ({"den_unit": "NONE"}, "record[1]"),
+                         ({"absc_spec": 0, "absc_unit": "NONE"}, "record[1]")):
+        e = refused(uff58(**over))
+        assert needle in e.detail and e.detail.startswith("record[1]"), (over, e.detail)
+    e = refused(uff58(), quantity="velocity")
+    assert "displacement" in e.detail and "'velocity'" in e.detail and "record[1]" in e.detail
+    e = refused(uff58(data=(1.0, 2.0, 3.0), real=True))
+    assert "record[1]" in e.detail and "4" in e.detail
+    e = refused(uff58() + uff58())
+    assert "10:+1/1:-3" in e.detail
+    e = refused(uff58() + coh58() + coh58())
+    assert "10:+1/1:-3" in e.detail
+    e = refused(uff58() + uff58(func_type=6, data=(0.5 + 0.1j, 0.75, 1.0), ord_spec=0, ord_unit="NONE",
+                                den_spec=0, den_unit="NONE"))
+    assert "record[2]" in e.detail
+    e = refused(uff58() + uff58(rsp=("", 11, 1), x=(1.5, 2.0, 12.5)))
+    assert "11:+1/1:-3" in e.detail and "1.5 to 12.5 Hz" in e.detail and "1.5 to 12.25 Hz" in e.detail
+    assert "3 points" in e.detail and "record[1]" in e.detail
+    e = refused(uff58() + coh58(rsp=("", 12, 1)))
+    assert "12:+1/1:-3" in e.detail
+    e = refused(b"    -1\n    58\n garbage\n    -1\n")
+    assert "UFF" in e.detail
+
+
+def test_the_shared_grid_is_exact_to_1e_12() -> None:
+    from app.engine.io.uff import _shared_grid
+
+    g = np.array([1.0, 2.0, 10.0])
+    z = np.zeros(3)
+    assert _shared_grid({("a", "u"): (1, g, z), ("b", "u"): (2, g * (1 + 5e-13), z)}, {}) is g
+    for w in (g * (1 + 1e-8), g + 5e-9, g + 0.5):
+        with pytest.raises(UffRecordError) as exc:
+            _shared_grid({("a", "u"): (1, g, z), ("b", "u"): (2, w, z)}, {})
+        assert exc.value.field == "record[2].x"
+
+
+def test_write_uff58_record_titles_and_coherence_data_types() -> None:
+    from app.engine.core.fdata import FrequencyData
+
+    fd = FrequencyData(2 * math.pi * np.array(X), (("y", "u"),), np.array([V]), None, np.full((1, 3), 0.5))
+    blocks = [b for b in write_uff58(fd, binary=False).decode().split("    -1\n") if b.strip()]
+    assert [b.splitlines()[1].strip() for b in blocks] == ["hilstab y/u", "hilstab y/u"]
+    coh = blocks[1].splitlines()
+    assert int(coh[6][:5]) == 6 and int(coh[9][:10]) == 0 and int(coh[10][:10]) == 0
+    with pytest.raises(EngineError) as exc:
+        write_uff58(FrequencyData(fd.omega_rad_s, (("a b", "u"),), np.array([V])))
+    assert "'a b'" in exc.value.detail
+
+
+def test_coherence_bounds_are_inclusive_and_the_bad_record_is_named() -> None:
+    fd = read(uff58() + coh58(data=(0.0, 0.5, 1.0)))
+    np.testing.assert_array_equal(fd.coherence[0], [0.0, 0.5, 1.0])
+    two = uff58() + uff58(rsp=("", 11, 1)) + coh58(data=(0.0, 0.5, 1.0)) + coh58(rsp=("", 11, 1), data=(0.5, 1.5, 0.2))
+    e = refused(two)
+    assert e.field == "record[4].data" and "record[4]" in e.detail
+
+
+def test_a_real_valued_response_is_written_as_a_complex_frf() -> None:
+    from app.engine.core.fdata import FrequencyData
+
+    w = 2 * math.pi * np.array(X)
+    fd = FrequencyData(w, (("y", "u"),), np.array([[1.0, -2.0, 0.5]]), None, np.array([[1, 0, 1]]))
+    back = read(write_uff58(fd))
+    np.testing.assert_array_equal(back.response, [[1.0, -2.0, 0.5]])
+    np.testing.assert_array_equal(back.coherence, [[1.0, 0.0, 1.0]])
