@@ -981,3 +981,16 @@ def test_the_model_states_the_measurement_units() -> None:
     res = identify(fd, 2)
     assert res.model.units["length"] == "mm" and res.model.units["force"] == "kN"
     assert res.fit_dict()["units"] == dict(res.model.units)
+
+
+def test_check_options_directly() -> None:
+    # max_order 1 is a positive integer; the relative degree is 1, or 2 with velocity outputs
+    assert idm._check_options("modal", "bic", None, False, 1, None, None, None) == 1
+    assert idm._check_options("measured_outputs", "aic", None, True, 1, 1.0, 2.0, 1.0) == 2
+    assert idm._check_options("modal", "bic", 2, False, 1, None, None, None) == 2
+    for args, field in ((("modal", "bic", None, False, 0, None, None, None), "max_order"),
+                        (("modal", "bic", 1, True, 3, None, None, None), "relative_degree"),
+                        (("modal", "bic", None, False, 3, 2.0, 2.0, None), "omega_max_rad_s")):
+        with pytest.raises(InvalidParameterError) as err:
+            idm._check_options(*args)  # type: ignore[arg-type]
+        assert err.value.field == field, args
