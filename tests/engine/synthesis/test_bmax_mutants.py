@@ -185,7 +185,9 @@ def test_the_best_start_is_refined() -> None:
         -1.0 / (2.0 * _min_re(A0 + B @ good, B, np.array([[1.0, 0.0]])))
 
 
-def test_no_feasible_gain_is_refused() -> None:
+def test_no_feasible_gain_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a penalty on every gain: nothing is ever feasible (a short search suffices to show it)
+    monkeypatch.setattr(bmax, "REFINE_MAX_EVAL", 30)
     p = _plant()
     with pytest.raises(InfeasibleError) as exc:
         bmax.refine_state_gain(p, choose_scaling(p), [np.zeros((1, 2))], 0.5, None, lambda poles: 1.0)
