@@ -601,3 +601,10 @@ def test_frf_given_noise_is_not_rescaled_by_a_misfit(rig: RigDescription) -> Non
     # a factor sqrt(chi2 / dof) > 1.2)
     np.testing.assert_allclose(res.std[0], p / np.linalg.norm(j), rtol=0.05)
     assert res.converged and "termination condition is satisfied" in res.message
+
+
+def test_a_heavily_weighted_target_the_start_meets_is_accepted(rig: RigDescription) -> None:
+    # the start check is on the weighted residual, not the weight: 1e8 x (q0 - q0) / q0 = 0
+    w1 = _w(rig, {}, 1)
+    res = calibrate(rig, {"natural_frequencies_rad_s": [{"mode": 1, "value": w1, "weight": 1e8}]}, P_KP)
+    np.testing.assert_allclose(res.parameters[0].value, 6e4, rtol=1e-9)
