@@ -224,8 +224,10 @@ def _diagnose(
     R0 = sh.Gm - sh.G0
     test0 = residual_test(R0, sh, alpha)
     err0 = error_figures(sh, sh.G0)
-    md = modal_data(model, sh) if any(k in allowed for k in ("mode_shift", "nonlinearity", "mode_participation")) \
-        else None
+    # the modal kinds need the model's modes, and so does the unmodelled mode: a peak on one of the
+    # model's own modes is a misfit of that mode, whichever other kinds were asked for
+    md = modal_data(model, sh) if any(k in allowed for k in ("mode_shift", "nonlinearity", "mode_participation",
+                                                              "unmodeled_mode")) else None
     physical: PhysicalProposer | None = None
     if rig is not None and "parameter_error" in allowed and uc.consistent:
         from app.engine.diagnose.physical import proposer
