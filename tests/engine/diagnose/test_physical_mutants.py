@@ -117,11 +117,13 @@ def test_components_use_the_rebuild_at_a_moved_value_only() -> None:
 def test_bounds_a_factor_two_either_way() -> None:
     k = ph.ParameterError()
     lo, hi = k.bounds(pe(12.0, v0=10.0), None)
-    np.testing.assert_allclose(lo, [5.0]) and np.testing.assert_allclose(hi, [20.0])
+    np.testing.assert_allclose(lo, [5.0])
+    np.testing.assert_allclose(hi, [20.0])
     grp = Effect("parameter_error", {"parameter": "a + b"}, (1.0, 2.0),
                  {"members": [pe(1.0, v0=4.0), pe(2.0, v0=6.0)], "add": None})
     lo, hi = k.bounds(grp, None)
-    np.testing.assert_allclose(lo, [2.0, 3.0]) and np.testing.assert_allclose(hi, [8.0, 12.0])
+    np.testing.assert_allclose(lo, [2.0, 3.0])
+    np.testing.assert_allclose(hi, [8.0, 12.0])
 
 
 def test_parameters_single_confounded_and_group() -> None:
@@ -181,9 +183,11 @@ def test_evidence_texts() -> None:
     k = ph.ParameterError()
     t = k.evidence(pe(12.0, v0=10.0), None)
     assert t == ("rebuilding the rig with p.x = 12 (was 10, +20 %) moves its modes to where the measurement has them")
-    t = k.evidence(pe(12.0, v0=10.0, fitted_with=["q.a", "q.b"], confounded=[("q.c", -1.0, -1.0, 3.0)]), None)
-    assert " (fitted jointly with q.a, q.b)" in t
-    assert "; confounded with q.c: the data determine only p.x -1 * q.c = 9 (was 7)" in t
+    t = k.evidence(pe(12.0, v0=10.0, fitted_with=["q.a", "q.b"],
+                      confounded=[("q.c", -1.0, -1.0, 3.0), ("q.d", 0.999, 2.0, 1.0)]), None)
+    assert t == ("rebuilding the rig with p.x = 12 (was 10, +20 %) moves its modes to where the measurement has them"
+                 " (fitted jointly with q.a, q.b); confounded with q.c, q.d: the data determine only "
+                 "p.x -1 * q.c +2 * q.d = 11 (was 9); the value shown holds with the others at their model values")
 
 
 def test_default_parameters_are_the_moduli_stiffnesses_and_gains(rig) -> None:
@@ -191,6 +195,18 @@ def test_default_parameters_are_the_moduli_stiffnesses_and_gains(rig) -> None:
     doc = small_rig_doc()
     doc["actuators"][0]["kd_Ns_per_m"] = 0.0  # no damping gain: nothing to move
     assert ph.default_parameters(RigDescription.from_dict(doc)) == [STEEL, AL, KS, KP]
+
+    class Desc:  # a description as a plain document: missing keys, small, boolean and text values
+        def __init__(self, d):
+            self.d = d
+
+        def to_dict(self):
+            return self.d
+
+    assert ph.default_parameters(Desc({})) == []
+    assert ph.default_parameters(Desc({"materials": {"x": {"E_Pa": 1.0}, "y": {"rho": 2.0}}})) == ["materials.x.E_Pa"]
+    acts = [{"ks_N_per_m": 0.5, "kp_N_per_m": True, "kd_Ns_per_m": "30"}, {"kp_N_per_m": 2, "kd_Ns_per_m": -1.0}]
+    assert ph.default_parameters(Desc({"actuators": acts})) == ["actuators[0].ks_N_per_m", "actuators[1].kp_N_per_m"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -248,11 +264,13 @@ def test_linearise_about_all_of_them(al_setup) -> None:
     _, sh, prop = al_setup
     rr = prop.rr
     other = Effect("input_gain", {"input": "u"}, (1.1,))
-    effs = [_accepted(prop, {AL: 7.3e10})[0], other, _accepted(prop, {KD: 40.0})[0]]
+    group = Effect("parameter_error", {"parameter": "a + b"}, (1.0, 2.0), {"members": [], "add": None})
+    effs = [_accepted(prop, {AL: 7.3e10})[0], other, _accepted(prop, {KD: 40.0})[0], group]
     out = ph.linearise_parameter_errors(effs)
-    assert out[1] is other
+    assert out[1] is other and out[3] is group and len(out) == 4
     vals = {AL: 7.3e10, KD: 40.0}
     for e, before in ((out[0], {}), (out[2], {AL: 7.3e10})):
+        assert e.kind == "parameter_error" and e.data["rig"] is rr
         path, v = e.target["parameter"], float(e.theta[0])
         h = 1e-4 * v
         lin = e.data["add_at"]
@@ -272,7 +290,12 @@ def test_mark_jointly_refined_and_rebuilt_model(rig, al_setup) -> None:
     assert ph.mark_jointly_refined(other) is other
     e = ph.mark_jointly_refined(_accepted(prop, {AL: 7.3e10})[0])
     assert e.data["jointly_refined"] is True and e.theta == (7.3e10,) and e.data["initial_value"] == 7e10
+    assert e.kind == "parameter_error" and e.target == {"parameter": AL}
     assert ph.rebuilt_model([other]) is None
+    group = Effect("parameter_error", {"parameter": "a + b"}, (1.0, 2.0), {"members": [], "add": None})
+    assert ph.rebuilt_model([group]) is None  # a group carries no rig of its own
+    m1 = ph.rebuilt_model([group] + _accepted(prop, {KD: 40.0}))
+    np.testing.assert_array_equal(m1.A, build_rig(with_parameters(rig, {KD: 40.0})).model.A)
     m = ph.rebuilt_model([other] + _accepted(prop, {AL: 7.3e10, KD: 40.0}))
     np.testing.assert_array_equal(m.A, build_rig(with_parameters(rig, {AL: 7.3e10, KD: 40.0})).model.A)
 
@@ -294,6 +317,19 @@ def test_proposer_refuses_a_model_that_is_not_the_rigs_build(rig, model) -> None
                                                         "was not tried")
         else:
             assert "parameter_error_note" not in sh.extra
+
+
+def test_proposer_build_check_is_relative(rig, model) -> None:
+    """The same near-build check in um (a factor 1e6 against the model's m): relative to the response."""
+    fd0 = measured(rig, {})
+    fd = FrequencyData(fd0.omega_rad_s, fd0.channels, 1e3 * fd0.response, std=1e3 * fd0.std,
+                       units={"length": "um", "force": "N", "time": "s"})
+    for rel, ok in ((3e-6, False), (1e-8, True)):
+        other = type(model).from_arrays(model.A, model.B, model.C * (1.0 + rel), model.D, model.inputs,
+                                        model.outputs, model.units, model.states)
+        sh = build_shared(other, [fd])
+        assert sh.factor == 1e6
+        assert (ph.proposer(rig, other, [fd], sh, parameters=[KD]) is not None) == ok
 
 
 def test_proposer_paths(rig, model) -> None:
@@ -563,10 +599,14 @@ def test_confounded_notes(al_setup) -> None:
     _, sh, prop = al_setup
     e = pe(12.0, v0=10.0, confounded=[("q.a", -0.9999, -1.0, 3.0)])
     e2 = Effect("parameter_error", {"parameter": "p.y"}, (5.0,), {"initial_value": 5.0, "rig": prop.rr})
-    notes = ph.confounded_notes([e, Effect("input_gain", {"input": "u"}, (1.0,)), e2], sh)
+    notes = ph.confounded_notes([Effect("input_gain", {"input": "u"}, (1.0,)), e2, e], sh)
     assert notes == [("p.x and q.a are confounded by the data (correlation -0.9999): only p.x -1 * q.a is "
                       "determined, 9 (was 7); the value of p.x holds with q.a at the model's value; fix all but one "
                       "of them (or measure one) to separate them")]
+    e3 = pe(12.0, v0=10.0, confounded=[("q.a", -0.9999, -1.0, 3.0), ("q.b", 0.99871, 1.0, 1.0)])
+    assert ph.confounded_notes([e3], sh)[0].startswith(
+        "p.x and q.a, q.b are confounded by the data (correlation -0.9999, +0.9987): only p.x -1 * q.a +1 * q.b is "
+        "determined, 10 (was 8); the value of p.x holds with q.a, q.b at")
     from dataclasses import replace
 
     sh2 = replace(sh, extra={"parameter_confounded": {"p.z": (("p.y",), "p.z not moved"),
