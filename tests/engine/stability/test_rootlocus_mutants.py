@@ -608,6 +608,11 @@ def test_sweep_inserts_at_most_max_inserted_gains() -> None:
     g, inserted = sweep_of(tr, [0.0, 1.0], max_inserted=0)
     np.testing.assert_array_equal(g, [0.0, 1.0])
     assert inserted == 0 and tr.fallbacks == 1
+    # the sweep from K = 0 to a first gain away from zero has the same limit
+    tr = LineTracker(A_LINE, B_LINE, max_step=0.25)
+    g, inserted = sweep_of(tr, [1.0, 2.0], max_inserted=0)
+    np.testing.assert_array_equal(g, [1.0, 2.0])
+    assert inserted == 0 and tr.fallbacks == 2
 
 
 def test_sweep_at_adjacent_floats_takes_the_direct_solve() -> None:
@@ -709,9 +714,9 @@ def test_transmission_zeros_of_a_badly_scaled_realisation() -> None:
 def test_transmission_zeros_beyond_1e6_times_the_norm_of_a_count_as_infinite(scale: float) -> None:
     """A = diag(-1, -2) scale (||A|| = 2 scale); c1 / (s + scale) + c2 / (s + 2 scale) with
     c1 + c2 = 1 has its one zero at -(2 c1 + c2) scale: kept at 0.5e6 ||A||, dropped at 2e6 ||A||
-    (also for ||A|| < 1: the norm is not floored at 1)."""
+    (also for ||A|| < 1: the norm is not floored at 1); ||A|| is the 1-norm of the balanced A."""
     A = np.diag([-1.0, -2.0]) * scale
-    for factor, kept in ((0.5e6, True), (2e6, False)):
+    for factor, kept in ((0.5e6, True), (1.05e6, False), (2e6, False)):  # ||A||_1 (the Frobenius norm is 2.24 scale)
         Z = factor * 2.0 * scale
         c1 = (Z - scale) / scale
         z = transmission_zeros(A, [1.0, 1.0], [c1, 1.0 - c1])
@@ -719,3 +724,51 @@ def test_transmission_zeros_beyond_1e6_times_the_norm_of_a_count_as_infinite(sca
             np.testing.assert_allclose(z, [-Z], rtol=1e-8)
         else:
             assert z.size == 0
+
+
+def test_transmission_zero_at_the_origin_and_column_shaped_b_and_c() -> None:
+    """A velocity output: s / (m s^2 + c s + k) has its zero at s = 0 exactly (alpha = 0 there);
+    b and c may be given as a column and a row, as in B and C."""
+    m, cd, k = 2.0, 0.6, 50.0
+    A = np.array([[0.0, 1.0], [-k / m, -cd / m]])
+    B = np.array([[0.0], [1.0 / m]])
+    C = np.array([[0.0, 1.0]])  # velocity
+    z = transmission_zeros(A, B, C)
+    assert z.size == 1 and abs(z[0]) < 1e-12
+    np.testing.assert_allclose(transmission_zeros(A, B, np.array([[1.0, 0.0]])), np.zeros(0))
+
+
+def test_direct_check_tolerance_follows_the_eigenvalue_condition_number() -> None:
+    """A = V diag(-1, -2) V^-1 with V = [[1, 1], [1, 1 + 3e-4]]: entries of order 3e3 of opposite
+    signs (no diagonal scaling makes it normal), eigenvalue condition numbers of order 1e4. A
+    3e-8 relative error is then within ten times the reference eig's first-order bound
+    eps ||A||_2 kappa_i / |p_i| (computed here from its left and right eigenvectors), though 30
+    times DIRECT_CHECK_RTOL."""
+    from app.engine.stability.rootlocus import _direct_check
+
+    V = np.array([[1.0, 1.0], [1.0, 1.0 + 3e-4]])
+    lam = np.array([-1.0, -2.0])
+    A = V @ np.diag(lam) @ np.linalg.inv(V)
+    loop = RankOneLoop.build(A, np.zeros(2), np.zeros(2))
+    tr = _Tracker(loop, lambda k: float(k), None)
+    got = lam * (1.0 + 3e-8)
+    worst, ratio, _ = _direct_check(tr, np.array([0.0]), got[None, :], None)
+    w, vl, vr = scipy.linalg.eig(loop.A0, left=True, right=True)
+    kap = np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0) / np.abs(np.sum(vl.conj() * vr, axis=0))
+    kap = kap[[int(np.argmin(np.abs(w - p))) for p in lam]]
+    tol = np.maximum(1e-9, 10.0 * np.finfo(float).eps * np.linalg.norm(loop.A0, 2) * kap / np.abs(lam))
+    assert np.all(tol > 3e-8)
+    rel = np.abs(lam) * 3e-8 / np.maximum(np.abs(lam), 1.0)
+    assert worst == pytest.approx(3e-8, rel=1e-2)
+    assert ratio == pytest.approx(np.max(rel / tol), rel=1e-2) and ratio < 1.0
+
+
+def test_gain_too_large_with_unequal_b_and_c_sizes() -> None:
+    """||A|| + |kappa| max|b| max|c| for b scaled by 4 and c by 1/4 (the same channel): the
+    product, not the quotient, of the sizes of b and c."""
+    base = two_mode_sys()
+    sys = StateSpace.from_arrays(base.A, 4.0 * base.B, base.C / 4.0, inputs=["u"], outputs=["y"])
+    size = np.abs(sys.A).max() + 1e200 * (4.0 * np.abs(base.B).max()) * (np.abs(base.C).max() / 4.0)
+    text = f"{size:.3g}".replace("+", r"\+")
+    with pytest.raises(InvalidParameterError, match=f"entries of order {text}: the gain is too large"):
+        model_root_locus(sys, "u", "y", 0.0, 1e200, 5)
