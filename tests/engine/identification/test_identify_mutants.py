@@ -994,3 +994,12 @@ def test_check_options_directly() -> None:
         with pytest.raises(InvalidParameterError) as err:
             idm._check_options(*args)  # type: ignore[arg-type]
         assert err.value.field == field, args
+
+
+def test_vf_residues_with_two_real_poles() -> None:
+    sig2, Br2, Cr2 = np.array([-30.0, -7.0]), np.vstack([BR, [[1.0, 0.2, -0.5]]]), np.column_stack([CR, [0.3, 0.9]])
+    data = pole_residue(S, LAM, sig2, BC, Br2, CC, Cr2).reshape(6, S.size)
+    rc, rr = idm._vf_residues(S, data, np.ones(data.shape), LAM, sig2)
+    assert rc.shape == (6, 2) and rr.shape == (6, 2)
+    np.testing.assert_allclose(rc, np.einsum("ok,ki->oik", CC, BC).reshape(6, 2), rtol=1e-9)
+    np.testing.assert_allclose(rr, np.einsum("oj,ji->oij", Cr2, Br2).reshape(6, 2), rtol=1e-9, atol=1e-12)
