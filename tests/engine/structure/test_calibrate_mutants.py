@@ -400,6 +400,12 @@ def test_last_mode_is_a_target_and_point_fields_count_only_points(rig: RigDescri
             {"mode": 1, "position": {"node": 2}, "value": 0.1},
             {"mode": 1, "position": {"node": 99}, "value": 0.1}]}, P_KP)
     assert err.value.field == "targets.mode_shape_points[1].position.node"
+    # with one target before the points, not two
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": w[:1], "mode_shape_points": [
+            {"mode": 1, "position": {"node": 2}, "value": 0.1},
+            {"mode": 1, "position": {"distance_m": 9.0}, "value": 0.1}]}, P_KP)
+    assert err.value.field == "targets.mode_shape_points[1].position.distance_m"
 
 
 def test_plain_targets_have_unit_weight_and_any_positive_frequency_is_a_target(rig: RigDescription) -> None:
