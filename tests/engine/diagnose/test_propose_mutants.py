@@ -474,3 +474,50 @@ def test_nonlinearity_guess_with_one_level() -> None:
     e = propose_nonlinearity(sh, Parts.identity(sh.n), md, 1, md["modes"][1])
     assert len(e.theta) == 2 and e.data["levels"] == [0.0]
     assert e.theta[0] == pytest.approx(500.0, rel=0.006)
+
+
+def power_profile(P, n_inputs: int) -> Shared:
+    """One output, ``n_inputs`` inputs, frequencies 1.58 apart; the residual's power per frequency
+    (summed over the channels, sigma 1) is ``P``: the excess per frequency is ``P / n_inputs - 1``."""
+    wu = np.geomspace(100.0, 1000.0, len(P))
+    F, K = wu.size, n_inputs
+    chans = tuple(("y", f"u{i}") for i in range(K))
+    r = np.sqrt(np.asarray(P, dtype=float) / K)
+    G0 = np.ones(F * K, dtype=complex)
+    Gm = G0 + np.tile(r, K) * np.exp(0.3j)
+    s = np.tile(1j * wu, K)
+    return Shared(s, s.imag.copy(), Gm, G0, np.zeros(F * K, dtype=int), np.repeat(np.arange(K), F),
+                  np.repeat(np.arange(K), F), np.zeros(F * K, dtype=int), chans, (None,), ("y",),
+                  tuple(f"u{i}" for i in range(K)), tuple((k * F, (k + 1) * F) for k in range(K)), 1.0,
+                  NoiseLevel(np.ones(F * K), "std", float("inf")))
+
+
+def _first_peak(P, n_inputs):
+    sh = power_profile(P, n_inputs)
+    got = modes.propose_unmodeled(sh, Parts.identity(sh.n), n_peaks=1)
+    wu = np.unique(sh.omega_rad_s)
+    k = int(np.argmin(np.abs(np.log(got[0].theta[0] / wu))))
+    assert 0.97 - 1e-12 <= got[0].theta[0] / wu[k] <= 1.03 + 1e-12
+    return k
+
+
+def test_excess_power_its_mean_over_channels_and_the_edges() -> None:
+    """The 3-point mean of the excess ``power / count - 1`` pads with zeros: an edge is a local maximum
+    when the excess two points in is negative; so the offset 1 and the mean over the channels matter."""
+    # two channels, excess P / 2 - 1 = [0, 0, 0, -0.5, 14, 19]: the mean is 11 at the top edge, 10.83 next to it
+    assert _first_peak([2.0, 2.0, 2.0, 1.0, 30.0, 40.0], 2) == 5
+    # one channel, excess [39, 29, 0.5, 1, 1, 1]: 22.83 next to the bottom edge's 22.67
+    assert _first_peak([40.0, 30.0, 1.5, 2.0, 2.0, 2.0], 1) == 1
+    # three frequencies are smoothed: excess [10, 0, 9] has its mean's peak in the middle
+    assert _first_peak([11.0, 1.0, 10.0], 1) == 1
+    # two are not: the larger one
+    assert _first_peak([11.0, 10.0], 1) == 0
+
+
+def test_unmodelled_mode_guesses_default_to_three() -> None:
+    m = model()
+    sh = shared(m, [GRID], rel=1.0, seed=8)  # noise only: many small peaks
+    parts = Parts.identity(sh.n)
+    assert len(excess_peaks(sh, parts)[2]) > 4
+    assert len(modes.propose_unmodeled(sh, parts)) == 3
+    assert len(modes.propose_unmodeled(sh, parts, n_peaks=5)) == 5
