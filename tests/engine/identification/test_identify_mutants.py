@@ -1003,3 +1003,26 @@ def test_vf_residues_with_two_real_poles() -> None:
     assert rc.shape == (6, 2) and rr.shape == (6, 2)
     np.testing.assert_allclose(rc, np.einsum("ok,ki->oik", CC, BC).reshape(6, 2), rtol=1e-9)
     np.testing.assert_allclose(rr, np.einsum("oj,ji->oij", Cr2, Br2).reshape(6, 2), rtol=1e-9, atol=1e-12)
+
+
+def test_vector_fitting_moves_marginal_and_slightly_unstable_poles_left() -> None:
+    # an undamped pair (Re exactly 0 in the data) is placed at -1e-6 |p|; a pair at Re +0.5 is mirrored
+    w0 = 47.3
+    G = (1.0 / (S**2 + w0**2))[None, :]
+    pairs, reals, _ = idm.vector_fit_poles(S, G, np.ones(G.shape), 2)
+    assert reals.size == 0 and pairs.size == 1
+    assert pairs[0].imag == pytest.approx(w0, rel=1e-9)
+    assert pairs[0].real == pytest.approx(-1e-6 * w0, rel=1e-3)
+    lam = np.array([0.5 + 30.0j])
+    G = pole_residue(S, lam, np.zeros(0), np.ones((1, 1)), np.zeros((0, 1)), np.array([[1.0 - 2j]]),
+                     np.zeros((1, 0))).reshape(1, -1)
+    pairs, _, _ = idm.vector_fit_poles(S, G, np.ones(G.shape), 2)
+    assert abs(pairs[0] - (-0.5 + 30.0j)) < 1e-6
+
+
+def test_vector_fitting_with_two_real_poles() -> None:
+    sig2, Br2, Cr2 = np.array([-30.0, -7.0]), np.vstack([BR, [[1.0, 0.2, -0.5]]]), np.column_stack([CR, [0.3, 0.9]])
+    data = pole_residue(S, LAM, sig2, BC, Br2, CC, Cr2).reshape(6, S.size)
+    pairs, reals, _ = idm.vector_fit_poles(S, data, np.ones(data.shape), 6)
+    np.testing.assert_allclose(pairs, [-3 + 60j, -2 + 20j], rtol=1e-8)
+    np.testing.assert_allclose(reals, [-30.0, -7.0], rtol=1e-8)
