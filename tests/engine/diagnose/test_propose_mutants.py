@@ -521,3 +521,17 @@ def test_unmodelled_mode_guesses_default_to_three() -> None:
     assert len(excess_peaks(sh, parts)[2]) > 4
     assert len(modes.propose_unmodeled(sh, parts)) == 3
     assert len(modes.propose_unmodeled(sh, parts, n_peaks=5)) == 5
+
+
+def test_unmodelled_mode_at_the_grids_lowest_damping() -> None:
+    z = 0.003
+    m = model()
+    w_grid = GRID[np.argmin(np.abs(GRID - 700.0))]
+
+    def exact(lev, w):
+        R = FACTOR * np.outer(C_TRUE, B_TRUE) * 1e-4
+        return pair(R[:, :, None], upper(w_grid, z), 1j * w[None, None, :])
+
+    sh = shared(m, [GRID], G_extra=exact)
+    e = modes.propose_unmodeled(sh, Parts.identity(sh.n), n_peaks=1)[0]
+    assert e.theta[0] == pytest.approx(w_grid, rel=1e-12) and e.theta[1] == z
