@@ -172,12 +172,19 @@ def test_modal_data_threshold_of_an_oscillatory_pole() -> None:
     m = StateSpace.from_arrays(A, np.ones((4, 1)), np.ones((1, 4)), None, ["u"], ["y"])
     md = modes.modal_data(m, shared(m, [GRID]))
     assert len(md["modes"]) == 2 and abs(md["lam"][md["modes"][0]]) == pytest.approx(5.0, rel=1e-9)
-    A[2:, 2:] = [[-5.0, 1e-10], [-1e-10, -5.0]]  # 1e-10 < 5e-9
+    for im in (1e-10, 1.5e-9):  # below 5e-9
+        A[2:, 2:] = [[-5.0, im], [-im, -5.0]]
+        m = StateSpace.from_arrays(A, np.ones((4, 1)), np.ones((1, 4)), None, ["u"], ["y"])
+        md = modes.modal_data(m, shared(m, [GRID]))
+        assert len(md["modes"]) == 1
+    # 1e-7 at 5 rad/s is oscillatory here, but not for the participation naming (1e-9 of the largest
+    # |lambda|, 300): it gets the fallback name by its position
+    A[2:, 2:] = [[-5.0, 1e-7], [-1e-7, -5.0]]
     m = StateSpace.from_arrays(A, np.ones((4, 1)), np.ones((1, 4)), None, ["u"], ["y"])
     md = modes.modal_data(m, shared(m, [GRID]))
-    assert len(md["modes"]) == 1
+    assert len(md["modes"]) == 2 and md["names"][0] == "mode_1"
     # for |lambda| < 1 the threshold is 1e-9 absolute
-    A[2:, 2:] = [[-0.5, 3e-9], [-3e-9, -0.5]]
+    A[2:, 2:] = [[-0.5, 1.5e-9], [-1.5e-9, -0.5]]
     m = StateSpace.from_arrays(A, np.ones((4, 1)), np.ones((1, 4)), None, ["u"], ["y"])
     md = modes.modal_data(m, shared(m, [GRID]))
     assert len(md["modes"]) == 2
