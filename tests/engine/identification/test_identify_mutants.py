@@ -345,6 +345,8 @@ def test_split_poles_by_relative_imaginary_part() -> None:
     np.testing.assert_array_equal(up, [-100 + 2e-7j, -2 + 5j, -1 + 10j])
     np.testing.assert_array_equal(re, [-100.0, -100.0, -3.0, 0.0])
     assert up.dtype == np.complex128 and re.dtype == np.float64
+    up, re = idm._split_poles(np.array([-1e-3 + 1e-11j, -1e-3 - 1e-11j]))  # relative below |p| = 1 too
+    assert up.tolist() == [-1e-3 + 1e-11j] and re.size == 0
     up, re = idm._split_poles(np.array([-1e-310 + 0j, -5.0]))  # subnormal real pole: the floor keeps it real
     assert up.size == 0 and re.tolist() == [-5.0, -1e-310]
 
