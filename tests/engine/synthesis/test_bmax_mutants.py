@@ -202,3 +202,15 @@ def test_a_never_negative_channel_keeps_the_first_feasible_gain() -> None:
     K, min_re = bmax.refine_state_gain(p, choose_scaling(p), [K0], 0.2, None)
     np.testing.assert_allclose(K, K0, rtol=1e-12)
     np.testing.assert_allclose(min_re, _min_re(A0 + B @ K0, B, np.array([[1.0, 0.0]]), 10.0), rtol=1e-5)
+
+
+def test_refined_channel_includes_the_control_feedthrough() -> None:
+    # the cutting output sees u directly (Dzu = 0.002): g = (Cz + Dzu K) (sI - A - B K)^-1 B
+    p = _plant(d12=0.002)
+    K, min_re = bmax.refine_state_gain(p, choose_scaling(p), [np.zeros((1, 2))], 0.5, None)
+    c = np.array([[1.0, 0.0]]) + 0.002 * K
+    true = _min_re(A0 + B @ K, B, c)
+    assert true - 1e-15 <= min_re <= true * (1 - 2e-2)
+    # and not the channel with the feedthrough's sign reversed (11 % apart here)
+    other = _min_re(A0 + B @ K, B, np.array([[1.0, 0.0]]) - 0.002 * K)
+    assert abs(other - true) > 0.05 * abs(true)
