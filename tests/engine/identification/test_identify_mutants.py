@@ -1028,3 +1028,13 @@ def test_vector_fitting_with_two_real_poles() -> None:
     pairs, reals, _ = idm.vector_fit_poles(S, data, np.ones(data.shape), 6)
     np.testing.assert_allclose(pairs, [-3 + 60j, -2 + 20j], rtol=1e-8)
     np.testing.assert_allclose(reals, [-30.0, -7.0], rtol=1e-8)
+
+
+def test_vector_fitting_stops_on_the_relative_pole_change_at_any_frequency_scale() -> None:
+    # the same model 1000 times faster: the relocation still stops after the confirming second step
+    k = 1e3
+    data = pole_residue(k * S, k * LAM, k * SIG, BC, BR, CC, CR).reshape(6, S.size)
+    pairs, reals, done = idm.vector_fit_poles(k * S, data, np.ones(data.shape), 5)
+    np.testing.assert_allclose(pairs, k * np.array([-3 + 60j, -2 + 20j]), rtol=1e-8)
+    np.testing.assert_allclose(reals, [-k * 30.0], rtol=1e-8)
+    assert done == 2
