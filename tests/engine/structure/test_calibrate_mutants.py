@@ -130,6 +130,8 @@ def test_mode_shape_point_by_distance(rig: RigDescription) -> None:
     ({"mode_shape_points": [{"mode": 0, "position": {"node": 2}, "value": 1.0}]}, "targets.mode_shape_points[0].mode"),
     ({"mode_shape_points": [{"mode": False, "position": {"node": 2}, "value": 1.0}]},
      "targets.mode_shape_points[0].mode"),
+    ({"mode_shape_points": [{"mode": "1", "position": {"node": 2}, "value": 1.0}]},
+     "targets.mode_shape_points[0].mode"),
     ({"mode_shape_points": [{"mode": 1, "position": {"node": 2, "distance_m": 0.1}, "value": 1.0}]},
      "targets.mode_shape_points[0].position"),
     ({"mode_shape_points": [{"mode": 1, "position": [2], "value": 1.0}]}, "targets.mode_shape_points[0].position"),
@@ -170,6 +172,7 @@ def test_targets_at_their_admissible_limits_are_accepted(rig: RigDescription) ->
     # a quantity that is 0 has no relative sensitivity (reported 0); the tool end's ratio is 1 always
     np.testing.assert_array_equal(res.parameters[0].sensitivities[2:], [0.0, 0.0, 0.0, 0.0])
     assert res.residuals[1].target.value == 0.0
+    assert [r.target.weight for r in res.residuals] == [1.0] * 6  # no weight given: 1, for points too
 
 
 @pytest.mark.parametrize("params, field", [
