@@ -86,6 +86,9 @@ def test_coherence_rows_and_a_band_too_short_for_a_noise_estimate() -> None:
     res = compare(fd, [sys_b()], outputs=["y1"], inputs=["v"])
     assert res.channels == (("y1", "v"),)
     np.testing.assert_allclose(res.responses[0][0], 2.0 / (S + 3.0), rtol=1e-12)
+    res = compare(fd, [sys_a()], outputs=["y2"])
+    assert res.channels == (("y2", "u"),)
+    np.testing.assert_allclose(res.responses[0][0], 1.0 / (S + 2.0), rtol=1e-12)
     res = compare(fd, [sys_a(), sys_b()], outputs=["y1"], omega_max_rad_s=5.0)
     assert res.channels == (("y1", "u"),) and res.omega_rad_s[-1] == 5.0
 
@@ -189,3 +192,14 @@ def test_refusals_name_the_field() -> None:
         compare(fz, [only_y2], outputs=["y2"])
     assert e.value.field == "channels"  # check_magnitudes: zero on every chosen channel
     assert math.isfinite(compare(fz, [sys_a()]).fits[0].nrmse)
+
+
+def test_the_measurements_declared_units_carry_into_the_comparison() -> None:
+    # data declared in mm/N holding sys_a's response in mm (1000 times its m/N numbers): the
+    # SI model, converted to mm, fits exactly and its units agree
+    y = 1000.0 * np.vstack([1.0 / (S + 1.0), 1.0 / (S + 2.0)])
+    fd = FrequencyData(W, CHANNELS[:2], y, units={"length": "mm", "force": "N", "time": "s"})
+    res = compare(fd, [sys_a()], names=["si"])
+    np.testing.assert_allclose(res.responses[0], y, rtol=1e-12)
+    assert res.fits[0].nrmse < 1e-12
+    assert res.units_checks[0].consistent and res.units_checks[0].measurement_units["length"] == "mm"

@@ -248,7 +248,13 @@ def test_frequency_axis_in_hz_and_the_other_way_round() -> None:
     assert uc.factor == 1000.0 and uc.frequency_factor == 2 * math.pi
     assert uc.fitted_factor == pytest.approx(1000.0, rel=1e-12) and uc.nrmse_corrected < 1e-12
     assert uc.fix == """--units '{"length": "mm"}'; give the frequencies in rad/s (Hz times 2 pi), or as an f_Hz column of a wide CSV"""
-    assert "; the frequency axis looks like Hz read as rad/s" in uc.message
+    assert uc.message == (
+        """units mismatch: the measurement reads 1000 times the model on every channel: it is likely in """
+        """{"length": "mm"}, or {"force": "kN"}, not the declared m/N; the frequency axis looks like Hz read as """
+        """rad/s: the model's resonances sit 2 pi times higher than the measured ones """
+        f"""(NRMSE {uc.nrmse_as_declared:.3g} as declared, {uc.nrmse_corrected:.3g} corrected). """
+        """Fix: --units '{"length": "mm"}'; give the frequencies in rad/s (Hz times 2 pi), or as an f_Hz """
+        """column of a wide CSV""")
 
 
 @pytest.mark.parametrize("s", [0.0, 300.0, 560.0, 600.0, 3000.0])
@@ -259,8 +265,9 @@ def test_a_common_factor_must_also_halve_the_nrmse(s: float) -> None:
     assert uc.consistent is (s > 577.0)
 
 
-@pytest.mark.parametrize("r", [0.3, 0.6, 1.0, 1.5, 1.9, 2.5, 5.0, -1.0])
-def test_every_channel_must_share_the_factor(r: float) -> None:
+@pytest.mark.parametrize("r", [0.3, 0.6, 1.0, 1.5, 1.9, 2.5, 5.0, -1.0, 1j, 0.0])
+def test_every_channel_must_share_the_factor(r: complex) -> None:
+    # r = 0: that channel's least-squares factor is exactly 0 (no log of it is taken)
     gm = 1000.0 * response(W)
     gm[1] *= r
     check_against_rule(gm)
@@ -280,6 +287,14 @@ def test_a_rad_s_axis_read_as_hz_by_the_same_rule(t: float) -> None:
     w2 = np.geomspace(40.0, 15000.0, 150)
     uc = check_against_rule(response(w2 / (2 * math.pi)) + t * response(w2), w2)
     assert (uc.frequency_factor == 1.0) is (t > 0.5)
+
+
+@pytest.mark.parametrize("scale", [0.3, 0.01])
+def test_the_frequency_fit_is_judged_against_the_scaled_declared_fit(scale: float) -> None:
+    # scaled data: the unscaled declared NRMSE is large, the scaled one (e1) is not; the Hz fit
+    # (0.49) is not twice better than e1 (0.82), so the axis is kept
+    uc = check_against_rule(scale * (response(2 * math.pi * W) + 0.6 * response(W)))
+    assert uc.frequency_factor == 1.0 and uc.nrmse_as_declared > 1.5
 
 
 @pytest.mark.parametrize("sign", [-1.0, 1.0])
@@ -313,3 +328,26 @@ def test_several_levels_in_their_own_units_and_channel_order() -> None:
     uc = units_check(model(), [fd(1000.0 * g), lv2m])
     assert uc.factor == 1000.0 and uc.likely_measurement_units == {"length": "mm"}
     assert uc.measurement_units == SI and uc.model_units == SI
+
+
+def test_channels_in_another_order_than_the_models() -> None:
+    # outputs y_t before y_a and inputs w before u in the data: rows are matched by name
+    chans = (("y_t", "w"), ("y_t", "u"))
+    g = response(W, chans)
+    uc = units_check(model(), fd(1000.0 * g, channels=chans))
+    assert uc.factor == 1000.0 and uc.nrmse_corrected < 1e-12
+    uc = units_check(model(), fd(g, channels=chans))
+    assert uc.consistent is True and uc.fitted_factor == pytest.approx(1.0, rel=1e-12)
+    assert uc.nrmse_as_declared < 1e-12
+
+
+def test_a_zero_model_or_zero_data_has_no_factor() -> None:
+    # no division by a zero norm (a RuntimeWarning, an error here): the factor and NRMSE are NaN
+    zero = StateSpace.from_arrays(model().A, np.zeros((4, 2)), model().C, inputs=["u", "w"], outputs=["y_a", "y_t"],
+                                  units=SI)
+    uc = units_check(zero, fd(response(W)))
+    assert uc.consistent is True and uc.factor == 1.0 and math.isnan(uc.fitted_factor)
+    assert uc.nrmse_as_declared == pytest.approx(1.0, rel=1e-12)
+    uc = units_check(model(), fd(np.zeros((3, W.size), dtype=complex)))
+    assert uc.consistent is True and uc.fitted_factor == 0.0
+    assert math.isnan(uc.nrmse_as_declared) and uc.to_dict()["nrmse_as_declared"] is None
