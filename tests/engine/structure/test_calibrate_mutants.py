@@ -426,6 +426,10 @@ def test_parameters_that_change_no_target(rig: RigDescription) -> None:
     s1 = {"path": "sensors[2].position.distance_m", "lower": 0.05, "upper": 0.2}
     res = calibrate(rig, {"natural_frequencies_rad_s": w}, [s0])
     assert res.parameters[0].value == 0.13 and res.parameters[0].sensitivities == (0.0, 0.0)
+    # it stays at its start, 5e-9 m inside each bound: not at a bound (1e-9 relative, no absolute tolerance)
+    tight = {**s0, "lower": 0.13 - 5e-9, "upper": 0.13 + 5e-9}
+    res = calibrate(rig, {"natural_frequencies_rad_s": w}, [tight])
+    assert res.parameters[0].value == 0.13 and res.parameters[0].at_bound is False
     with pytest.raises(InvalidParameterError) as err:
         calibrate(rig, {"natural_frequencies_rad_s": w}, [s0, s1])
     assert err.value.field == "parameters" and "none of the parameters" in err.value.detail
