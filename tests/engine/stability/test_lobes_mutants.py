@@ -193,6 +193,7 @@ def runs_asymptote(re: np.ndarray) -> float:
     [-1.0, 0.2, 0.3, -1.0, 0.4, 0.5, 0.9],     # a run to the last grid point
     [-1.0, 0.2, 0.3, 0.25, -1.0, 5.0, -1.0],   # an isolated positive sample is no branch
     [-1.0, -2.0, 0.2, 0.6, -1.0, -1.0, -1.0],  # a run from an even index after a negative pair
+    [0.2, 0.25, -1.0, 0.3, 0.0, 0.6, -1.0],    # Re mu exactly 0 ends a run (no branch through it)
 ])
 def test_asymptote_from_runs_of_positive_real_part(re: list[float]) -> None:
     r = np.asarray(re)

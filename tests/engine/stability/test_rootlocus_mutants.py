@@ -772,3 +772,18 @@ def test_gain_too_large_with_unequal_b_and_c_sizes() -> None:
     text = f"{size:.3g}".replace("+", r"\+")
     with pytest.raises(InvalidParameterError, match=f"entries of order {text}: the gain is too large"):
         model_root_locus(sys, "u", "y", 0.0, 1e200, 5)
+
+
+def test_refinement_keeps_each_step_within_a_tenth_of_the_pole_size() -> None:
+    """G = 1 / (s + 1): the pole is -1 - k, from -1 to -11 over one requested step. The step is
+    halved until no pole moves by more than 10 % of max(|s|, 1) (the documented "poles moving
+    fast" test), so log(11) / log(1 / 0.9) = 23 steps at least (the smallest, 10 / 2**7, is
+    within the 10 % at |s| = 1)."""
+    sys = StateSpace.from_arrays([[-1.0]], [[1.0]], [[1.0]], inputs=["u"], outputs=["y"])
+    L = model_root_locus(sys, "u", "y", 0.0, 10.0, 2, check_gains=None)
+    np.testing.assert_allclose(L.poles[:, 0], -1.0 - L.gains, rtol=1e-12)
+    assert L.fallback_gains == 0 and L.inserted_gains == L.gains.size - 2 >= 23
+    s = L.poles[:, 0]
+    moved = np.abs(np.diff(s))
+    assert np.all(moved <= 0.1 * np.maximum(np.maximum(np.abs(s[1:]), np.abs(s[:-1])), 1.0))
+
