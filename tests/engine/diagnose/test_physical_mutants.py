@@ -406,10 +406,11 @@ def test_one_modulus_off_is_found_with_its_interval(rig, al_case) -> None:
     assert all(c.data.get("screened_only") is True and c.data["std"] is None for c in rest if "members" not in c.data)
     assert "screened_only" not in cands[1].data and cands[1].data["std"] > 0
     assert {c.target["parameter"] for c in cands if "members" not in c.data} <= {STEEL, AL, KS, KP, KD}
-
-
-def test_actuator_stiffness_and_p_gain_are_confounded(al_case) -> None:
-    _, _, prop, cands = al_case
+    # (the checks of the proposal run share this test: mutmut attributes the module fixture's run to
+    # the first test that uses it)
+    # one error: no group
+    assert not [c for c in cands if "members" in c.data]
+    # k_s and K_P are confounded: the loop stiffness sees K_P - k_s, a unit of k_s is minus a unit of K_P
     by = {c.target["parameter"]: c for c in cands}
     assert len(by) == len(cands)
     lead = [p for p in (KS, KP) if p in by]
@@ -418,8 +419,11 @@ def test_actuator_stiffness_and_p_gain_are_confounded(al_case) -> None:
     conf = by[lead[0]].data["confounded"]
     assert [c[0] for c in conf] == [other]
     _, corr, a, q0 = conf[0]
-    # the loop stiffness sees K_P - k_s: a unit of k_s is minus a unit of K_P
     assert abs(corr) > 0.999 and a == pytest.approx(-1.0, abs=2e-3) and q0 == prop.rr.initial[other]
+    # every other parameter is proposed (the confounded one only through its leader)
+    assert set(by) == {AL, KD, lead[0]}
+    assert by[KD].data.get("screened_only") is True and by[KD].data["confounded"] == []
+    assert "parameter_confounded" not in sh.extra  # nothing accepted: no span to lie in
 
 
 def test_two_errors_give_a_group_candidate(rig, two_case) -> None:
@@ -438,16 +442,26 @@ def test_two_errors_give_a_group_candidate(rig, two_case) -> None:
         assert abs(m.theta[0] - truth) < 4 * m.data["std"], (p, m.theta[0], m.data["std"])
     np.testing.assert_allclose(g.data["add"], rebuilt_flat(rig, vals, sh) - sh.G0, rtol=1e-6,
                                atol=1e-8 * np.abs(sh.G0).max())
+    assert g.kind == "parameter_error" and g.theta == tuple(vals[p] for p in names)
+    # the members' std: v sqrt(inv(J^T J)) of log p, J from central differences of rebuilds
+    J = []
+    for p in names:
+        up = rebuilt_flat(rig, {**vals, p: vals[p] * np.exp(1e-4)}, sh)
+        dn = rebuilt_flat(rig, {**vals, p: vals[p] * np.exp(-1e-4)}, sh)
+        d = (up - dn) / 2e-4 / sh.sigma
+        J.append(np.sqrt(2) * np.r_[d.real, d.imag])
+    J = np.array(J).T
+    sd_log = np.sqrt(np.diag(np.linalg.inv(J.T @ J)))
+    for k, m in enumerate(g.data["members"]):
+        assert m.target["parameter"] == names[k]
+        assert m.data["std"] == pytest.approx(vals[names[k]] * sd_log[k], rel=0.05)
+        assert m.data["confounded"] == [] and m.kind == "parameter_error"
     # the joint fit is better than either single one by more than the member threshold
     need = max(np.log(2 * sh.n), stats.chi2.isf(0.01 / 5, 1))
     c_g = chi(sh, rebuilt_flat(rig, vals, sh))
     singles = [c for c in cands if "members" not in c.data and not c.data.get("screened_only")]
     best_single = min(chi(sh, rebuilt_flat(rig, {c.target["parameter"]: c.theta[0]}, sh)) for c in singles)
     assert best_single - c_g > need
-
-
-def test_no_group_with_one_error(al_case) -> None:
-    assert not [c for c in al_case[3] if "members" in c.data]
 
 
 def test_accepted_errors_are_the_base_of_the_next_round(rig, two_case) -> None:
@@ -615,3 +629,21 @@ def test_confounded_notes(al_setup) -> None:
     assert ph.confounded_notes([e2], sh2) == ["p.z not moved"]
     # nothing moved: a note whose "moved" set is empty stands (the empty set is in every set)
     assert ph.confounded_notes([], sh2) == ["p.y itself"]
+
+
+def test_a_parameter_in_the_span_of_an_accepted_one_is_not_moved(al_setup) -> None:
+    """With k_s accepted, K_P's sensitivity lies in its span (they enter as K_P - k_s): not proposed,
+    noted; the others are."""
+    _, sh0, prop = al_setup
+    from dataclasses import replace
+
+    from app.engine.diagnose.base import parts_of
+
+    sh = replace(sh0, extra={})
+    acc = ph.settle_parameter_errors(_accepted(prop, {KS: 2.05e4}))
+    nxt = prop(sh, parts_of(acc, sh), acc)
+    got = {c.target["parameter"] for c in nxt if "members" not in c.data}
+    assert KP not in got and KS not in got and {AL, KD} <= got
+    by, text = sh.extra["parameter_confounded"][KP]
+    assert by == (KS,) and text.startswith(f"{KP} was not moved: its effect on the response lies in the span")
+    assert set(sh.extra["parameter_confounded"]) == {KP}
