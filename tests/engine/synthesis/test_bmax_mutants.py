@@ -214,3 +214,20 @@ def test_refined_channel_includes_the_control_feedthrough() -> None:
     # and not the channel with the feedthrough's sign reversed (11 % apart here)
     other = _min_re(A0 + B @ K, B, np.array([[1.0, 0.0]]) - 0.002 * K)
     assert abs(other - true) > 0.05 * abs(true)
+
+
+def test_effort_and_gain_bounds_together() -> None:
+    # a loose gain bound beside the effort bound: the effort bound still holds (the penalties add)
+    p = _plant()
+    K, _ = bmax.refine_state_gain(p, choose_scaling(p), [np.zeros((1, 2))], 0.5, 1e6)
+    assert _effort(K) <= 0.5 * (1 - bmax.EFFORT_MARGIN) * (1 + 1e-6)
+    assert np.linalg.norm(K, 2) <= 1e6
+
+
+def test_a_slightly_positive_channel_stays_without_limit() -> None:
+    # Re g >= 0.01 - 0.0025 > 0 at K = 0: a gain without a stability limit is better than any with one
+    # (the objective is -30 there, below log of any |min Re|); without bounds nothing else limits the search
+    p = _plant(d11=0.01)
+    K, min_re = bmax.refine_state_gain(p, choose_scaling(p), [np.zeros((1, 2))], None, None)
+    assert 0.0 <= min_re < 1.0
+    assert _min_re(A0 + B @ K, B, np.array([[1.0, 0.0]]), 0.01) >= 0.0
