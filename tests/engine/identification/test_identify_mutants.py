@@ -1038,3 +1038,20 @@ def test_vector_fitting_stops_on_the_relative_pole_change_at_any_frequency_scale
     np.testing.assert_allclose(pairs, k * np.array([-3 + 60j, -2 + 20j]), rtol=1e-8)
     np.testing.assert_allclose(reals, [-k * 30.0], rtol=1e-8)
     assert done == 2
+
+
+def test_weak_modes_with_two_real_poles_after_a_pair() -> None:
+    # blocks: a pair, then two real poles (each its own 1 x 1 block, not a 2 x 2 one)
+    A = np.zeros((4, 4))
+    A[0:2, 0:2] = [[-2.0, -20.0], [20.0, -2.0]]
+    A[2, 2], A[3, 3] = -30.0, -7.0
+    B = np.array([[1.0], [0.5], [1.0], [1.0]])
+    C = np.array([[1.0, 0.0, 1e-3, 2e-3]])
+    fit = idm._Fit(A, B, C, 1, 1, True, "", 0.0)
+    fd = FrequencyData(S.imag, (("y", "u"),), np.ones((1, S.size), complex))
+    sigma = np.full((1, S.size), 0.02)
+    out = idm._weak_modes(fit, fd, ["y"], ["u"], sigma)
+    assert [(round(w, 9), z) for w, z, _ in out] == [(30.0, 1.0), (7.0, 1.0)]
+    for (wn, _, share), j in zip(out, (2, 3), strict=True):
+        g = ss_response(A[j:j + 1, j:j + 1], B[j:j + 1], C[:, j:j + 1], S)[0, 0]
+        assert share == pytest.approx(float(np.sum(np.abs(g) ** 2) / np.sum(sigma**2)), rel=1e-9)
