@@ -61,7 +61,7 @@ def test_weighted_compromise_matches_a_brute_force_scalar_fit(rig: RigDescriptio
     assert [(x["target_mode"], x["model_mode"]) for x in d["matched_modes"]] == [(1, 1), (2, 2)]
     assert all(x["mac"] > 0.99 for x in d["matched_modes"])
     assert d["n_evaluations"] == res.n_evaluations > 0 and d["converged"] is True
-    assert d["cost"] == res.cost and isinstance(d["message"], str)
+    assert d["cost"] == res.cost and "termination condition is satisfied" in d["message"]  # the optimiser's message
     p = d["parameters"][0]
     assert p["path"] == KP and p["initial"] == 6e4 and p["lower"] == 2.5e4 and p["upper"] == 1.5e5
     assert p["at_bound"] is False and list(p["sensitivities"]) == ["mode 1 natural_frequency",
