@@ -284,3 +284,29 @@ def test_largest_names_the_matrix_with_the_largest_entry() -> None:
     assert scaling._largest(p, ("B1", "B2", "C1")) == "B2"
     assert scaling._largest(p, ("B1", "D12")) == "D12"
     assert scaling._largest(p, ("B1", "C1")) == "C1"
+
+
+def test_inverse_state_scaling_beyond_the_limit_names_the_largest_matrix() -> None:
+    # tiny input couplings, huge output couplings on a lightly damped pair: d = sqrt(nb / nc) ~ 1e-70,
+    # T (not diagonal: the pair's real modal columns) is tiny and passes, T^-1 ~ 1e70 does not
+    A = np.array([[-1.0, 10.0], [-10.0, -1.0]])
+    p = plant_from_arrays(A, [[1e-70], [0.0]], [[0.0], [1e-70]], [[1e70, 3e69]], [[2e69, 1e69]])
+    with pytest.raises(InvalidParameterError) as exc:
+        choose_scaling(p)
+    assert exc.value.field == "plant.C1" and "the state scaling" in exc.value.detail
+
+
+def test_overflowing_coupling_ratio_is_refused_without_warnings() -> None:
+    # nb / nc overflows float64 (1e150 / 1e-160): the factors are inf/nan, refused by name (no RuntimeWarning,
+    # which the test configuration turns into an error)
+    p = plant_from_arrays(np.diag([-1.0, -2.0]), [[1e150], [0.0]], [[0.0], [1.0]], [[1e-160, 0.0]], [[1.0, 1.0]])
+    with pytest.raises(InvalidParameterError) as exc:
+        choose_scaling(p)
+    assert exc.value.field.startswith("plant.")
+
+
+def test_time_scale_floor_is_relative_to_the_norm() -> None:
+    # poles of 2e-9 next to a 1e6 coupling: below 1e-12 ||A||_1 = 1e-6, so the 1-norm is the time scale
+    A = np.array([[-1e-9, 1e6], [0.0, -2e-9]])
+    p = plant_from_arrays(A, [[1.0], [1.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[1.0, 1.0]])
+    np.testing.assert_allclose(choose_scaling(p).omega0, 1e6 + 2e-9, rtol=1e-15)
