@@ -180,6 +180,8 @@ def test_targets_at_their_admissible_limits_are_accepted(rig: RigDescription) ->
     ([{"path": KP, "lower": 2.5e4, "upper": 1.0001 * MAX_BOUND}], "parameters[0].upper"),
     ([{"path": KP, "lower": -1.0001 * MAX_BOUND, "upper": 1e5}], "parameters[0].lower"),
     ([{"path": KP, "lower": 2.5e4}], "parameters[0].upper"),
+    ([{"path": KP, "upper": 1e5}], "parameters[0].lower"),
+    ([{"path": KP, "lower": 6e4, "upper": 6e4}], "parameters[0].lower"),  # an empty interval at the current value
     ([{"path": 3, "lower": 2.5e4, "upper": 1e5}], "parameters[0].path"),
     (["kp"], "parameters[0].path"),
     ({"path": KP}, "parameters"),
