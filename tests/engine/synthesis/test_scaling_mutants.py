@@ -310,3 +310,49 @@ def test_time_scale_floor_is_relative_to_the_norm() -> None:
     A = np.array([[-1e-9, 1e6], [0.0, -2e-9]])
     p = plant_from_arrays(A, [[1.0], [1.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[1.0, 1.0]])
     np.testing.assert_allclose(choose_scaling(p).omega0, 1e6 + 2e-9, rtol=1e-15)
+
+
+@pytest.mark.parametrize("A,omega0", [
+    (np.array([[0.0, 3.0, 4.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]), 4.0),   # nilpotent: the 1-norm (4), not 5
+    (np.array([[-4.5e-6, 3e6, 4e6], [0.0, -4.5e-6, 0.0], [0.0, 0.0, -4.5e-6]]), 4.5e-6),  # above 1e-12 ||A||_1
+    (np.diag([-1.5e-12, -1e-13, -1e-13]), 1.5e-12),   # above the floor 1e-12 max(1, ||A||_1)
+])
+def test_time_scale_norms(A: np.ndarray, omega0: float) -> None:
+    p = plant_from_arrays(A, np.ones((3, 1)), np.ones((3, 1)), np.ones((1, 3)), np.ones((1, 3)))
+    np.testing.assert_allclose(choose_scaling(p).omega0, omega0, rtol=1e-6)
+
+
+def test_uncoupled_modes_and_channels_are_left_unscaled() -> None:
+    # mode 2 is neither reached (zero rows of B1, B2) nor, separately, seen (zero columns of C1, C2):
+    # its factor stays 1; a zero control column and a zero measurement row keep factor 1
+    A = np.diag([-1.0, -2.0, -3.0])
+    B1 = np.array([[1.0], [0.0], [0.3]])
+    B2 = np.array([[0.5, 0.0], [0.0, 0.0], [0.2, 0.0]])
+    C1 = np.array([[0.2, 0.0, 0.0]])
+    C2 = np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    p = plant_from_arrays(A, B1, B2, C1, C2)
+    S = choose_scaling(p)
+    assert S.Su[1, 1] == 1.0 and S.Sy[1, 1] == 1.0
+    # modes 1 (reached and seen) is balanced with small couplings (norms below 1)
+    Bs = S.Tinv @ np.hstack([B1, B2])
+    Cs = np.vstack([C1, C2]) @ S.T
+    np.testing.assert_allclose(np.linalg.norm(Bs[[0]]), np.linalg.norm(Cs[:, [0]]), rtol=1e-12)
+    assert np.all(np.isfinite(S.T)) and np.all(np.isfinite(S.Tinv))
+    # mode 3: reached but not seen: factor 1 (its column of T is the unit eigenvector)
+    k = int(np.argmax(np.abs(S.T[2])))
+    assert k == 2 and abs(abs(S.T[2, 2]) - 1.0) < 1e-15
+
+
+def test_channel_overflow_and_zero_time_scale_are_refused_without_warnings() -> None:
+    from app.engine.synthesis.plant import Channel
+    ch = Channel(np.array([[1e10], [-1e10]]), np.zeros((1, 1)), np.ones((1, 2)), np.zeros((1, 1)), np.zeros((1, 1)),
+                 "c")
+    over = Scaling(1.0, np.eye(2), np.array([[1e300, 1e300], [0.0, 1.0]]), np.eye(1), np.eye(1), "t")
+    with pytest.raises(InvalidParameterError) as exc:
+        over.channel(ch)   # 1e310 - 1e310: overflow and an invalid inf - inf
+    assert exc.value.field == "plant.B1"
+    zero = Scaling(0.0, np.eye(2), np.eye(2), np.eye(1), np.eye(1), "t")
+    ch0 = Channel(np.array([[1.0], [0.0]]), np.zeros((1, 1)), np.ones((1, 2)), np.zeros((1, 1)), np.zeros((1, 1)), "c")
+    with pytest.raises(InvalidParameterError) as exc:
+        zero.channel(ch0)  # 1 / 0 and 0 / 0
+    assert exc.value.field == "plant.B1"
