@@ -54,8 +54,10 @@ def test_check_request() -> None:
     assert dg._check_request(["sensor_gain", "time_delay", "sensor_gain"], 3) == (["sensor_gain", "time_delay"], 3)
     assert dg._check_request(("input_gain",), np.int64(8)) == (["input_gain"], 8)
     assert dg._check_request(["input_gain"], 1)[1] == 1
-    for bad in ("sensor_gain", ["sensor_gain", 3], []):
-        with pytest.raises(InvalidParameterError) as e:
+    for bad, msg in (("sensor_gain", "effects must be a list of effect kinds"),
+                     (["sensor_gain", 3], "effects must be a list of effect kinds"),
+                     ([], r"effects must name at least one kind \(or be omitted\)")):
+        with pytest.raises(InvalidParameterError, match=f"^{msg}$") as e:
             dg._check_request(bad, None)
         assert e.value.field == "effects"
     with pytest.raises(InvalidParameterError) as e:
@@ -65,17 +67,20 @@ def test_check_request() -> None:
         with pytest.raises(InvalidParameterError) as e:
             dg._check_request(None, bad)
         assert e.value.field == "max_effects"
+    for bad in (True, 2.0, "3"):
+        with pytest.raises(InvalidParameterError, match="^max_effects must be an integer$"):
+            dg._check_request(None, bad)
     assert "1..8" in str(pytest.raises(InvalidParameterError, dg._check_request, None, 9).value)
 
 
 def test_diagnose_refuses_bad_arguments() -> None:
     fd = meas(G())
     for a in (0.0, 0.5, -0.1, 0.7):
-        with pytest.raises(InvalidParameterError) as e:
+        with pytest.raises(InvalidParameterError, match=r"^alpha must lie in \(0, 0\.5\)$") as e:
             diagnose(mode(), [fd], effects=["sensor_gain"], alpha=a)
         assert e.value.field == "alpha"
     for p in (0, 11, True, 2.0):
-        with pytest.raises(InvalidParameterError) as e:
+        with pytest.raises(InvalidParameterError, match=r"^pade_order must be an integer in 1\.\.10$") as e:
             diagnose(mode(), [fd], effects=["sensor_gain"], pade_order=p)
         assert e.value.field == "pade_order"
     for p in (1, 10, np.int64(3)):
@@ -230,14 +235,27 @@ def test_unexplained_partly_explained_and_explained_up_to_white_noise() -> None:
     assert rep.effects == [] and rep.augmented is None
     assert rep.verdict == "unexplained: the residual is more than noise but no candidate effect explains it"
     assert rep.stop_reason == "no significant, plausible candidate left" and len(rep.rejected) == 1
-    # a gain and a delay, one effect allowed
-    gd = 1.2 * g * np.exp(-1j * OMEGA * 2e-3)
-    rep2 = diagnose(mode(), [meas(gd, seed=6)], effects=["sensor_gain", "time_delay"], max_effects=1)
+    # a gain and a lag, one effect allowed
+    gl = 1.2 * g / (1 + 1j * OMEGA / 300.0)
+    rep2 = diagnose(mode(), [meas(gl, seed=6)], effects=["sensor_gain", "actuator_lag"], max_effects=1)
     assert len(rep2.effects) == 1 and rep2.stop_reason == "max_effects reached"
     assert rep2.verdict == ("partly explained: the effects found improve the model but the residual is still more "
                             "than noise")
-    rep3 = diagnose(mode(), [meas(gd, seed=6)], effects=["sensor_gain", "time_delay"])
+    gd = 1.2 * g * np.exp(-1j * OMEGA * 2e-3)
+    fd3 = meas(gd, seed=6)
+    rep3 = diagnose(mode(), [fd3], effects=["sensor_gain", "time_delay"], pade_order=3)
     assert sorted(e["kind"] for e in rep3.effects) == ["sensor_gain", "time_delay"]
+    # each effect's error is that of the model with the effects up to it
+    e0, e1 = rep3.effects
+    gm3 = fd3.response[0]
+    if e0["kind"] == "sensor_gain":
+        g_first = e0["parameters"]["gain"] * g
+    else:
+        g_first = g * np.exp(-1j * OMEGA * e0["parameters"]["tau_s"])
+    nr = np.sqrt(np.sum(np.abs(gm3 - g_first) ** 2) / np.sum(np.abs(gm3) ** 2))
+    assert e0["error_after"]["nrmse"] == pytest.approx(nr, rel=1e-3) and e0["error_after"]["nrmse"] > 2 * \
+        e1["error_after"]["nrmse"]
+    assert rep3.augmented.to_dict()["pade_order"] == 3 and rep3.augmented.model.n_states == 2 + 3
     assert rep3.verdict == "explained: after the effects the residual is noise"
     tau = [e for e in rep3.effects if e["kind"] == "time_delay"][0]["parameters"]["tau_s"]
     assert tau == pytest.approx(2e-3, rel=0.01)
@@ -290,6 +308,7 @@ def test_all_kinds_on_a_sensor_gain() -> None:
     assert [e["kind"] for e in rep.effects] == ["input_gain"]
     assert rep.effects[0]["equivalent_to"] == ["sensor_gain(output=y_t)"]
     assert "; the data explain it equally well as sensor_gain(output=y_t)" in rep.effects[0]["evidence"]
+    assert rep.effects[0]["evidence"].startswith("input w's column of G_meas is ")
     assert rep.verdict == "explained: after the effects the residual is noise"
 
 
@@ -323,6 +342,10 @@ def test_poles_in_band_closed_form() -> None:
         assert r["zeta"] == pytest.approx(0.05)
         assert all(isinstance(v, float) for v in r.values())
     assert dg.poles_in_band(sys, 1.0) == []
+    from app.engine.core.statespace import natural_frequency_damping
+
+    wn_hi = float(natural_frequency_damping(sys.poles())[0].max())
+    assert len(dg.poles_in_band(sys, wn_hi / 2.0)) == 4  # a pole exactly at twice the band is in
 
 
 def test_impact_notes() -> None:
@@ -342,8 +365,24 @@ def test_impact_notes() -> None:
     assert imb["b_max_before"] is None
     assert imb["b_max_note"].startswith("b_max_before: b_max needs a stable model; poles ")
     assert imb["b_max_note"].count("are unstable") == 2
-    assert f"{p.conjugate():.4g}" in imb["b_max_note"] or f"{p:.4g}" in imb["b_max_note"]
-    assert ", " in imb["b_max_note"].split("; b_max_after")[0]
+    pl = [complex(x) for x in bad.poles() if x.real >= 0][:2]
+    one = f"b_max needs a stable model; poles {pl[0]:.4g}, {pl[1]:.4g} are unstable"
+    assert imb["b_max_note"] == f"b_max_before: {one}; b_max_after: {one}"
+    assert abs(pl[0] - p) < 1e-6 * WN or abs(pl[0] - p.conjugate()) < 1e-6 * WN
+    # undamped (Re = 0 exactly) poles are unstable too, and at most two are named
+    und = StateSpace.from_arrays([[0, 1], [-WN**2, 0.0]], [[0], [WN**2]], [[1.0, 0]], inputs=["w"], outputs=["y_t"])
+    imu = dg._impact(und, None, sh, "y_t", "w")
+    pu = [complex(x) for x in und.poles()]
+    assert all(x.real == 0 for x in pu)
+    assert imu["b_max_note"].startswith(f"b_max_before: b_max needs a stable model; poles {pu[0]:.4g}, {pu[1]:.4g} are")
+    A4 = np.zeros((4, 4))
+    A4[0, 1] = A4[2, 3] = 1.0
+    A4[1, :2] = [-WN**2, 5.0]
+    A4[3, 2:] = [-(3 * WN) ** 2, 7.0]
+    four = StateSpace.from_arrays(A4, [[0], [1], [0], [1]], [[1.0, 0, 1.0, 0]], inputs=["w"], outputs=["y_t"])
+    im4 = dg._impact(four, None, sh, "y_t", "w")
+    first = im4["b_max_note"].split("; b_max_after")[0]
+    assert first.count(", ") == 1 and first.endswith("are unstable")
     # no chatter limit (Re G never negative): the engine's reason
     lag = StateSpace.from_arrays([[-10.0]], [[10.0]], [[1.0]], inputs=["w"], outputs=["y_t"])
     iml = dg._impact(lag, None, sh, "y_t", "w")
@@ -377,7 +416,93 @@ def test_an_unmodelled_mode_on_the_models_own_mode_is_refused_whatever_else_is_a
 def test_each_modal_kind_gets_the_models_modes() -> None:
     om = np.geomspace(30.0, 300.0, 150)
     fd = meas(G(om, wn=104.0), seed=22, omega=om)
-    for kinds in (["mode_shift"], ["mode_participation"], ["mode_shift", "nonlinearity", "mode_participation"]):
+    for kinds in (["mode_shift"], ["mode_participation"], ["mode_shift", "nonlinearity", "mode_participation"],
+                  ["mode_shift", "nonlinearity", "mode_participation", "unmodeled_mode"]):
         rep = diagnose(mode(), [fd], effects=kinds)
         assert len(rep.effects) == 1 and rep.effects[0]["kind"] in ("mode_shift", "mode_participation"), kinds
         assert rep.effects[0]["parameters"]["omega_rad_s"] == pytest.approx(104.0, rel=2e-3)
+
+
+def test_alpha_reaches_both_residual_tests_and_the_search() -> None:
+    from app.engine.diagnose.residual import build_shared, residual_test
+
+    g = G()
+    for seed in range(100, 140):
+        fd = meas(1.2 * g, seed=seed)
+        sh = build_shared(mode(), [fd])
+        gain = float(np.sum((np.conj(sh.G0) * sh.Gm).real) / np.sum(np.abs(sh.G0) ** 2))
+        t1 = residual_test(sh.Gm - gain * sh.G0, sh)
+        a = 1.001 * min(t1.p_value, t1.whiteness_p_value)
+        if 0.02 < a < 0.4:
+            break
+    assert 0.02 < a < 0.4
+    rep2 = diagnose(mode(), [fd], effects=["sensor_gain"], alpha=a)
+    assert rep2.residual_test["alpha"] == a and rep2.residual_test_after["alpha"] == a
+    # the search is told too: after the gain the residual is not noise at that level, and nothing is left
+    assert rep2.stop_reason == "no candidate effect left"
+    assert rep2.verdict.startswith(("partly explained", "explained up to white noise"))
+    # nothing to find at 0.01, but at an alpha above the residual's p-value the test fails
+    fd0 = meas(g, seed=2)
+    t0 = residual_test(fd0.response[0] - g, build_shared(mode(), [fd0]))
+    rep3 = diagnose(mode(), [fd0], effects=["sensor_gain"], alpha=1.001 * min(t0.p_value, t0.whiteness_p_value))
+    assert rep3.residual_test["explained"] is False and rep3.verdict != "no effect: the residual is noise"
+
+
+def test_coherence_with_the_number_of_averages() -> None:
+    g = G()
+    rng = np.random.default_rng(23)
+    coh = np.full((1, OMEGA.size), 0.95)
+    sig = np.abs(1.2 * g) * np.sqrt((1 - 0.95) / 0.95 / 16)
+    gm = 1.2 * g + sig / np.sqrt(2) * (rng.standard_normal(g.size) + 1j * rng.standard_normal(g.size))
+    fd = FrequencyData(OMEGA, (("y_t", "w"),), gm[None, :], coherence=coh)
+    rep = diagnose(mode(), [fd], effects=["sensor_gain"], n_averages=16)
+    assert rep.noise_source == "coherence" and rep.noise["estimate_dof"] is None
+    want = np.sqrt(np.mean(np.abs(gm) ** 2 * (1 - 0.95) / 0.95 / 16))
+    assert rep.noise["sigma_rms"] == pytest.approx(want, rel=1e-9)
+    assert diagnose(mode(), [fd], effects=["sensor_gain"]).noise_source == "estimated"
+
+
+def test_estimated_noise_with_structure_left_inflates_the_confidence() -> None:
+    # a gain and a small delay, only the gain allowed: the smooth leftover is not in the roughness
+    # estimate, so the reduced chi-square after the gain exceeds 1 and scales the covariance
+    from app.engine.diagnose.residual import build_shared, roughness_sigma
+
+    g = G()
+    fd = meas(1.2 * g * np.exp(-1j * OMEGA * 2e-4), seed=24, std=False)
+    rep = diagnose(mode(), [fd], effects=["sensor_gain"])
+    [e] = rep.effects
+    sh = build_shared(mode(), [fd])
+    gain = e["parameters"]["gain"]
+    R1 = sh.Gm - gain * sh.G0
+    sig1, _ = roughness_sigma(R1, sh.omega_rad_s, sh.segments, sh.extra["sigma_floor"])
+    chi1 = 2 * np.sum(np.abs(R1 / sig1) ** 2)
+    scale = chi1 / (2 * sh.n - 1)
+    assert scale > 2.0
+    var = 1.0 / (2 * np.sum(np.abs(sh.G0 / sh.sigma) ** 2))
+    assert e["confidence"]["gain"]["std"] == pytest.approx(np.sqrt(var * scale), rel=1e-4)
+
+
+def test_a_rig_that_did_not_build_the_model() -> None:
+    from app.engine.structure.rig import load_preset
+
+    fd = meas(1.2 * G(), seed=25)
+    rig = load_preset("seed-rig")
+    rep = diagnose(mode(), [fd], effects=["parameter_error", "sensor_gain"], rig=rig)
+    assert rep.notes == ["the model is not the rig's FE build; parameter_error was not tried"]
+    assert [e["kind"] for e in rep.effects] == ["sensor_gain"]
+    # parameter_error not asked for: the rig is not looked at
+    rep2 = diagnose(mode(), [fd], effects=["sensor_gain"], rig=rig)
+    assert rep2.notes == []
+
+
+def test_impact_on_a_named_channel() -> None:
+    from app.engine.diagnose.residual import build_shared
+
+    m = mode(out="y", inp="f")
+    sh = build_shared(m, [meas(G(), seed=26, out="y", inp="f")])
+    im = dg._impact(m, None, sh, "y", "f")
+    assert im["b_max_before"] == pytest.approx(bmax_closed(), rel=1e-6) and im["b_max_note"] is None
+    assert im["b_max_channel"] == {"output": "y", "input": "f"}
+    rep = diagnose(m, [meas(1.2 * G(), seed=26, out="y", inp="f")], effects=["sensor_gain"], b_max_output="y",
+                   b_max_input="f")
+    assert rep.impact["b_max_after"] == pytest.approx(bmax_closed() / rep.effects[0]["parameters"]["gain"], rel=1e-6)
