@@ -356,3 +356,35 @@ def test_channel_overflow_and_zero_time_scale_are_refused_without_warnings() -> 
     with pytest.raises(InvalidParameterError) as exc:
         zero.channel(ch0)  # 1 / 0 and 0 / 0
     assert exc.value.field == "plant.B1"
+
+
+def test_real_modal_form_pairs_each_pole_with_its_conjugate() -> None:
+    # two close pairs: -1 +- 10j and -1.5 +- 10.5j; -1.5 + 10.5j is nearer to -conj(-1 + 10j) than the
+    # true partner, so only the conjugate gives the right pairing
+    Ap = np.zeros((4, 4))
+    Ap[:2, :2] = [[-1.0, 10.0], [-10.0, -1.0]]
+    Ap[2:, 2:] = [[-1.5, 10.5], [-10.5, -1.5]]
+    M = np.array([[1.0, 0.2, 0.0, 0.1], [0.0, 1.0, 0.3, 0.0], [0.2, 0.0, 1.0, 0.0], [0.0, 0.1, 0.0, 1.0]])
+    A = M @ Ap @ np.linalg.inv(M)
+    T = scaling._real_modal(A)
+    assert T is not None
+    Am = np.linalg.solve(T, A @ T)
+    np.testing.assert_allclose(Am[:2, 2:], 0.0, atol=1e-10)
+    np.testing.assert_allclose(Am[2:, :2], 0.0, atol=1e-10)
+    np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(Am[:2, :2]))), [np.hypot(1.0, 10.0)] * 2, rtol=1e-10)
+
+
+def test_scaled_plant_keeps_units_and_refuses_overflow_without_warnings() -> None:
+    from dataclasses import replace
+    p = replace(_small(), units={"length": "mm", "force": "N", "time": "s"})
+    assert choose_scaling(p).plant(p).units == {"length": "mm", "force": "N", "time": "s"}
+    q = plant_from_arrays([[-1.0, 10.0], [-1.0, -10.0]], [[1.0], [0.0]], [[0.0], [1.0]], [[1.0, 0.0]], [[1.0, 1.0]])
+    # 1e308 * 10 - 1e308 * 10: overflow and inf - inf in T^-1 A
+    over = Scaling(1.0, np.eye(2), np.array([[1e308, 1e308], [0.0, 1.0]]), np.eye(1), np.eye(1), "t")
+    with pytest.raises(InvalidParameterError) as exc:
+        over.plant(q)
+    assert exc.value.field == "plant.A"
+    zero = Scaling(0.0, np.eye(2), np.eye(2), np.eye(1), np.eye(1), "t")
+    with pytest.raises(InvalidParameterError) as exc:
+        zero.plant(q)   # division by a zero time scale
+    assert exc.value.field == "plant.A"
