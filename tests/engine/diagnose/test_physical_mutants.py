@@ -544,6 +544,9 @@ def test_screen_clips_the_step_to_a_factor_two(al_setup) -> None:
     got = prop._screen(ctx, [{"mode": 1, "value": abs(lam) * 1.5}], {1: lam}, {AL: np.array([lam])}, [AL])
     assert got[0][2] == 7e10
     assert prop._screen(ctx, [], {}, {}, [AL]) == []  # no poles for it (a failed rebuild)
+    # a parameter without poles is skipped, the next one still screened
+    got = prop._screen(ctx, [{"mode": 1, "value": abs(lam) * 1.5}], {1: lam}, {KD: np.array([lam])}, [AL, KD])
+    assert [g[1] for g in got] == [KD]
 
 
 def test_confounded_leader_directly(al_setup) -> None:
