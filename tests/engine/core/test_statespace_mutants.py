@@ -7,7 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from app.engine.core.errors import DimensionMismatchError, InvalidParameterError, NonFiniteError, UnknownChannelError
+from app.engine.core.errors import (
+    DimensionMismatchError,
+    InvalidParameterError,
+    NonFiniteError,
+    UnknownChannelError,
+)
 from app.engine.core.statespace import (
     StateSpace,
     natural_frequency_damping,

@@ -15,7 +15,13 @@ import numpy as np
 import pytest
 
 from app.engine.core.errors import EngineError, NonFiniteError
-from app.engine.io.uff import STANDARD_GRAVITY, UffRecordError, parse_ordinate_unit, read_uff58, write_uff58
+from app.engine.io.uff import (
+    STANDARD_GRAVITY,
+    UffRecordError,
+    parse_ordinate_unit,
+    read_uff58,
+    write_uff58,
+)
 
 X = (1.5, 2.0, 12.25)
 V = (1 + 2j, -0.5 + 0.25j, 3e-4 - 1e-5j)
