@@ -1055,3 +1055,23 @@ def test_weak_modes_with_two_real_poles_after_a_pair() -> None:
     for (wn, _, share), j in zip(out, (2, 3), strict=True):
         g = ss_response(A[j:j + 1, j:j + 1], B[j:j + 1], C[:, j:j + 1], S)[0, 0]
         assert share == pytest.approx(float(np.sum(np.abs(g) ** 2) / np.sum(sigma**2)), rel=1e-9)
+
+
+def test_search_orders_keeps_the_lower_order_on_a_tie() -> None:
+    best, _, tried = search({1: 7.0, 2: 5.0, 3: 5.0, 4: 6.0, 5: 6.5, 6: 9.0}, max_order=6)
+    assert best.order == 2 and tried == [1, 2, 3, 4, 5]
+
+
+def test_weak_modes_count_only_the_measured_channels() -> None:
+    # one output, two inputs, only (y, u) measured: the mode's share is that channel's alone
+    A = np.array([[-2.0, -20.0], [20.0, -2.0]])
+    B = np.array([[1.0, 100.0], [0.5, 100.0]])
+    C = np.array([[1e-2, 0.0]])
+    fit = idm._Fit(A, B, C, 1, 1, True, "", 0.0)
+    fd = FrequencyData(S.imag, (("y", "u"),), np.ones((1, S.size), complex))
+    sigma = np.full((1, S.size), 0.02)
+    g = ss_response(A, B[:, :1], C, S)[0, 0]
+    share = float(np.sum(np.abs(g) ** 2) / np.sum(sigma**2))
+    assert share < 0.05
+    out = idm._weak_modes(fit, fd, ["y"], ["u", "v"], sigma)
+    assert len(out) == 1 and out[0][2] == pytest.approx(share, rel=1e-9)
