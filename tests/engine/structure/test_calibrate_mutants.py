@@ -381,6 +381,14 @@ def test_confounded_parameters_are_named_largest_first(rig: RigDescription) -> N
             {"path": "actuators[0].ks_N_per_m", "lower": 1e4, "upper": 6e4},
         ])
     assert "tell actuators[0].ks_N_per_m and actuators[0].kp_N_per_m apart" in err.value.detail
+    # the test is relative to the largest singular value: weights 1e4 on every target change nothing
+    with pytest.raises(InvalidParameterError) as err:
+        calibrate(rig, {"natural_frequencies_rad_s": [{"mode": k, "value": _w(rig, {}, k), "weight": 1e4}
+                                                      for k in (1, 2, 3)]}, [
+            {"path": "actuators[0].kp_N_per_m", "lower": 3e4, "upper": 1e5},
+            {"path": "actuators[0].ks_N_per_m", "lower": 0.0, "upper": 4e4},
+        ])
+    assert "tell actuators[0].ks_N_per_m and actuators[0].kp_N_per_m apart" in err.value.detail
     # beside a third parameter the targets do fix (the damping gain), only the pair is named
     with pytest.raises(InvalidParameterError) as err:
         calibrate(rig, {"natural_frequencies_rad_s": [_w(rig, {}, k) for k in (1, 2, 3)], "damping_ratios": [0.02]}, [
