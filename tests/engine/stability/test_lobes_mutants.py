@@ -218,7 +218,7 @@ def test_lobe_count_outside_its_range_is_refused(lobes: int) -> None:
 
 @pytest.mark.parametrize("points", [1, 100_001])
 def test_envelope_points_outside_its_range_are_refused(points: int) -> None:
-    with pytest.raises(InvalidParameterError, match="between 2 and 100000") as exc:
+    with pytest.raises(InvalidParameterError, match="^envelope_points must be between 2 and 100000$") as exc:
         call(envelope_points=points, spindle_speed_rpm=(10.0, 100.0))
     assert exc.value.field == "points"
 
@@ -231,7 +231,7 @@ def test_envelope_points_at_the_ends_of_its_range_are_accepted(points: int) -> N
 
 @pytest.mark.parametrize("rng", [(float("inf"), 5000.0), (100.0, float("nan")), (float("nan"), float("inf"))])
 def test_non_finite_speed_bound_is_refused_as_non_finite(rng: tuple[float, float]) -> None:
-    with pytest.raises(NonFiniteError, match="finite") as exc:
+    with pytest.raises(NonFiniteError, match="^spindle_speed_rpm must be finite$") as exc:
         call(spindle_speed_rpm=rng)
     assert exc.value.field == "spindle_speed_rpm"
 
