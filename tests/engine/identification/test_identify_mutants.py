@@ -487,6 +487,11 @@ def test_problem_design_and_constraint_against_the_partial_fractions() -> None:
     E2, N2 = prob.constraint(np.array([[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]], dtype=complex), np.array([[2.0, 4.0, 6.0]]))
     assert N2.shape == (5, 4)
     np.testing.assert_allclose(E2 @ N2, 0.0, atol=1e-12)
+    # the rank is judged relative to the largest singular value, at any scale of b
+    for k in (1e-6, 1e6):
+        _, N3 = prob.constraint(k * np.array([[1.0, 2.0, 3.0], [1.0, 2.0, 3.0]], dtype=complex),
+                                k * np.array([[2.0, 4.0, 6.0]]))
+        assert N3.shape == (5, 4), k
 
 
 def test_problem_residual_vanishes_at_the_truth_and_gives_the_residues() -> None:
