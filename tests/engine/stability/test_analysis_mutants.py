@@ -344,3 +344,69 @@ def test_pd_optimum_answer_tracks_the_tool_mode(rig) -> None:  # type: ignore[no
                             f"({tool.omega_n_rad_s:.6g} rad/s), followed continuously in K_D; {tool.reason}")
     assert [m["name"] for m in out["modes"]] == [m.name for m in names.modes]
     assert "energy_share" in out["mode_rules"]
+
+
+# --------------------------------------------------------------------------- defaults and paths
+
+
+def test_defaults_channel_points_and_no_cutting_coefficient() -> None:
+    out = stability_analysis(one_dof())
+    assert (out["output"], out["input"]) == ("y_t", "w")
+    assert out["b_max"] == pytest.approx(2 * K * ZETA * (1 + ZETA), rel=1e-8)
+    assert out["cutting_coefficient_N_per_mm2"] is None and out["cutting_coefficient"] is None
+    assert out["depth_limit"] is None
+    assert len(out["envelope"]["spindle_speed_rpm"]) == 500
+
+
+def test_milling_lobe_count_is_passed_on() -> None:
+    spec = MillingSpec(2, 800.0, 0.3, 0.5, "up", y_channel=("y_a", "Fy"))
+    out = stability_analysis(two_dof(), "y_t", "w", 800.0, lobes=1, envelope_points=20, milling=spec)
+    assert [lobe["k"] for lobe in out["milling"]["lobes"]] == [0]
+    assert [lobe["k"] for lobe in out["lobes"]] == [0]
+
+
+def test_measured_milling_refuses_a_missing_x_channel_and_keeps_the_length_unit() -> None:
+    fd = measurement([("y_t", "w"), ("y_a", "Fy")])  # mm
+    for y in (None, ("y_a", "Fy")):
+        with pytest.raises(UnknownChannelError) as e:
+            stability_analysis(two_dof(), "y_t", "w", 800.0, lobes=1, envelope_points=10, measured=fd,
+                               milling=MillingSpec(2, 800.0, x_channel=("y_t", "Fy"), y_channel=y))
+        assert e.value.field == "milling.x_channel" and "channel y_t/Fy" in str(e.value)
+    out = stability_analysis(two_dof(), "y_t", "w", 800.0, lobes=1, envelope_points=10, measured=fd,
+                             milling=MillingSpec(2, 800.0, y_channel=("y_a", "Fy")))
+    assert out["milling"]["b_lim_unit"] == "mm"
+
+
+def test_model_root_locus_defaults() -> None:
+    out = model_root_locus_analysis(two_dof(), "w", "y_t")
+    assert out["gains"][0] == 0.0 and out["gains"][-1] == 1.0
+    assert len(out["gains"]) == 200 + out["inserted_gains"]
+
+
+def test_model_root_locus_names_at_a_first_gain_of_one() -> None:
+    # the input in units 1e6 times smaller: k = 1 moves the poles far (A - B C with B 1e6 larger)
+    base = two_dof()
+    sys = StateSpace.from_arrays(base.A, base.B * 1e6, base.C, base.D, inputs=["w", "Fy"], outputs=["y_t", "y_a"],
+                                 units={"length": "mm", "force": "N"})
+    out = model_root_locus_analysis(sys, "w", "y_t", 1.0, 3.0, 5)
+    direct = closed_loop_poles(sys, 1.0)
+    open_loop = np.linalg.eigvals(sys.A)
+    for m in out["modes"]:
+        p = complex(m["pole_real"], m["pole_imag"])
+        assert np.min(np.abs(direct - p)) <= 1e-7 * abs(p)
+        assert np.min(np.abs(open_loop - p)) > 1e-3 * abs(p)
+
+
+def test_rig_root_locus_default_points(rig) -> None:  # type: ignore[no-untyped-def]
+    out = analysis.rig_root_locus_analysis(rig, 5.0, 1000.0, radius_rad_s=3000.0)
+    base = float(rig.kd_base_Ns_per_m)
+    expected = np.unique(np.concatenate([np.linspace(5.0, 1000.0, 200), [base]]))
+    assert len(out["gains"]) == expected.size + out["inserted_gains"]
+
+
+def test_pd_optimum_answer_default_points(rig) -> None:  # type: ignore[no-untyped-def]
+    out = analysis.pd_optimum_analysis(rig, 5.0, 1500.0)
+    # 41 evenly spaced gains of the documented default (plus the named ones it adds)
+    kd = np.array(out["curve"]["kd"])
+    assert np.sum(np.isin(np.round(np.linspace(5.0, 1500.0, 41), 9), np.round(kd, 9))) == 41
+    assert not np.isin(np.round(np.linspace(5.0, 1500.0, 42)[1:-1], 9), np.round(kd, 9)).any()
