@@ -410,3 +410,10 @@ def test_pd_optimum_answer_default_points(rig) -> None:  # type: ignore[no-untyp
     kd = np.array(out["curve"]["kd"])
     assert np.sum(np.isin(np.round(np.linspace(5.0, 1500.0, 41), 9), np.round(kd, 9))) == 41
     assert not np.isin(np.round(np.linspace(5.0, 1500.0, 42)[1:-1], 9), np.round(kd, 9)).any()
+
+
+def test_model_root_locus_reasons_name_the_gain_path() -> None:
+    out = model_root_locus_analysis(two_dof(), "w", "y_t", 1.0e6, 2.0e6, 5)
+    assert len(out["modes"]) == 2
+    for m in out["modes"]:
+        assert "under the gain from 0 to 1e+06 (" in m["reason"]
