@@ -180,3 +180,16 @@ def test_to_dict(sweep: KDSweep) -> None:
     assert d["lobes"]["b_lim_unit"] == "N/m"
     for row, ref in zip(d["lobes"]["b_lim"], sweep.lobe_b_lim):
         assert row == [None if not np.isfinite(v) else float(v) for v in ref]
+
+
+def test_to_dict_of_an_infinite_boundary_and_no_pinning_zero(sweep: KDSweep) -> None:
+    import dataclasses
+
+    lob = sweep.lobe_b_lim.copy()
+    lob[0, 1] = np.inf
+    s = dataclasses.replace(sweep, lobe_b_lim=lob, pinning_zero=None)
+    d = s.to_dict()
+    json.dumps(d, allow_nan=False)
+    assert d["pinning_zero"] is None
+    assert d["lobes"]["b_lim"][0][1] is None and d["lobes"]["b_lim"][0][0] == float(lob[0, 0])
+    assert all(v is not None for v in d["lobes"]["b_lim"][1])
