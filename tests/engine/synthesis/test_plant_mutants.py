@@ -547,3 +547,43 @@ def test_complex_unstable_pair_reached_by_a_real_input() -> None:
     A = np.array([[0.1, 5.0], [-5.0, 0.1]])
     check_stabilisable(_pbh_plant(A, np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])))
     check_detectable(_pbh_plant(A, np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])))
+
+
+def test_fmt_threshold_is_relative_above_one_only() -> None:
+    assert P._fmt(complex(1.0, 1.5e-12)) == "1±1.5e-12j"
+    assert P._fmt(complex(0.5, 0.9e-12)) == "0.5"
+
+
+def test_pbh_checks_every_pole_whatever_the_order() -> None:
+    # the stable pole first in eig's order: the unstable one after it is still checked
+    with pytest.raises(NotStabilisableError):
+        check_stabilisable(_pbh_plant(np.diag([-2.0, 1.0]), np.array([[1.0], [0.0]]), np.eye(2)))
+
+
+def test_pbh_tolerance_floor_and_scale() -> None:
+    # a pole at -1.5e-9 (|p| < 1): stable beyond tol * max(1, |p|) = 1e-9, not checked
+    check_stabilisable(_pbh_plant(np.diag([-1.5e-9, -1.0]), np.array([[0.0], [1.0]]), np.eye(2)))
+    # small A and B (norms below 1): the scale is theirs, not 1: sigma_min ~ 1e-11 > 1e-9 * 2e-3
+    check_stabilisable(_pbh_plant(np.diag([1e-3, -2e-3]), np.array([[1e-11], [1e-3]]), np.eye(2)))
+    # ||A|| = 1e6 dominates: sigma_min ~ 1e-4 < 1e-9 * 1e6 (numerically unreached)
+    with pytest.raises(NotStabilisableError):
+        check_stabilisable(_pbh_plant(np.diag([1.0, -1e6]), np.array([[1e-4], [1.0]]), np.eye(2)))
+    # the spectral norm, not the Frobenius norm (1.73e6 here): sigma_min ~ 1.3e-3 > 1e-9 * 1e6
+    A = np.diag([1.0, -1e6, -1e6, -1e6])
+    check_stabilisable(_pbh_plant(A, np.array([[1.3e-3], [1.0], [1.0], [1.0]]) * [[1.0], [1e-9], [1e-9], [1e-9]],
+                                  np.eye(4)))
+    # ||B|| = 1e6 dominates: sigma_min ~ 3e-8 < 1e-9 * 1e6
+    with pytest.raises(NotStabilisableError):
+        check_stabilisable(_pbh_plant(np.diag([1.0, -2.0]), np.array([[1e-2], [1e6]]), np.eye(2)))
+
+
+def test_hinf_estimate_is_the_largest_singular_value_and_its_fallback() -> None:
+    # G(0) = diag(1, 0.5) (full rank): the spectral norm 1, not the Frobenius norm
+    A = -np.diag([1.0, 2.0])
+    np.testing.assert_allclose(P._hinf_estimate(A, np.eye(2), np.eye(2)), 1.0, rtol=1e-12)
+    # every evaluation point singular (poles at 0 and +-5j; points 0 and 5): ||C||_2 ||B||_2 / 5
+    A3 = np.zeros((3, 3))
+    A3[:2, :2] = [[0.0, 5.0], [-5.0, 0.0]]
+    Bm = np.array([[1.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
+    Cm = np.array([[3.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    np.testing.assert_allclose(P._hinf_estimate(A3, Bm, Cm), 3.0 * 2.0 / 5.0, rtol=1e-12)
