@@ -650,3 +650,30 @@ def test_a_parameter_in_the_span_of_an_accepted_one_is_not_moved(al_setup) -> No
     by, text = sh.extra["parameter_confounded"][KP]
     assert by == (KS,) and text.startswith(f"{KP} was not moved: its effect on the response lies in the span")
     assert set(sh.extra["parameter_confounded"]) == {KP}
+
+
+def test_joint_stops_at_the_bounds(rig, al_setup) -> None:
+    """With the model's value set so that the truth (7.35e10) lies beyond a factor two, the fit ends on
+    the bound: 2 x 3e10 from below, 1.6e11 / 2 from above."""
+    fd, sh, prop = al_setup
+    ctx = ph._Context(sh, Parts.identity(sh.n), {}, sh.G0)
+    for v0, start, bound in ((3e10, 5e10, 6e10), (1.6e11, 1e11, 8e10)):
+        rr = ph.RigResponses(rig, [fd], list(sh.channels), sh.factor, sh.G0, {AL: v0})
+        p = ph._ParameterProposer(rr, prop.model, [AL])
+        vals, _, _ = p._joint(ctx, {AL: start})
+        assert vals[AL] == pytest.approx(bound, rel=1e-12)
+
+
+def test_targets_of_an_accepted_rig_do_not_reuse_the_models_modal_data(rig, al_setup) -> None:
+    from dataclasses import replace
+
+    from app.engine.diagnose import modes as dmodes
+
+    _, sh0, prop = al_setup
+    sh = replace(sh0, extra={})
+    dmodes.modal_data(prop.model, sh)  # cached, as the diagnosis does for the model
+    _, lam = prop._targets(sh, Parts.identity(sh.n), [], {KD: 45.0})
+    kd_modes = build_rig(with_parameters(rig, {KD: 45.0})).modes
+    for k in lam:
+        assert abs(lam[k]) == pytest.approx(kd_modes[k - 1].omega_n_rad_s, rel=1e-6)
+        assert -lam[k].real / abs(lam[k]) == pytest.approx(kd_modes[k - 1].zeta, rel=1e-4)
