@@ -587,3 +587,16 @@ def test_hinf_estimate_is_the_largest_singular_value_and_its_fallback() -> None:
     Bm = np.array([[1.0, 0.0], [0.0, 2.0], [0.0, 0.0]])
     Cm = np.array([[3.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     np.testing.assert_allclose(P._hinf_estimate(A3, Bm, Cm), 3.0 * 2.0 / 5.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", P.MATRIX_NAMES)
+def test_every_block_is_named_in_its_refusal(name: str) -> None:
+    a: dict[str, Any] = {k: v.tolist() for k, v in _arrays().items()}
+    a[name][0][0] = float("nan")
+    with pytest.raises(NonFiniteError) as exc:
+        plant_from_arrays(**a)
+    assert exc.value.field == f"plant.{name}" and exc.value.detail.startswith(f"{name} has NaN")
+    a[name][0][0] = "x"
+    with pytest.raises(DimensionMismatchError) as exc2:
+        plant_from_arrays(**a)
+    assert exc2.value.field == f"plant.{name}" and exc2.value.detail.startswith(f"{name} must be a matrix")
