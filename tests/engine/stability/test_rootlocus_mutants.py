@@ -787,3 +787,35 @@ def test_refinement_keeps_each_step_within_a_tenth_of_the_pole_size() -> None:
     moved = np.abs(np.diff(s))
     assert np.all(moved <= 0.1 * np.maximum(np.maximum(np.abs(s[1:]), np.abs(s[:-1])), 1.0))
 
+
+
+@pytest.mark.parametrize(("v21", "delta", "third"), [(3.0, 1e-3, -5000.0), (3.0, 3e-4, -1.5)])
+def test_direct_check_bound_per_eigenvalue_of_a_block_diagonal_a(v21: float, delta: float, third: float) -> None:
+    """A = blockdiag(V diag(-1, -2) V^-1, third) with V = [[1, 1], [v21, v21 + delta]]: the pair
+    is ill-conditioned (kappa of order 1 / delta), the third eigenvalue has kappa = 1; the
+    eigenvector matrices have unequal row norms and ||A||_F differs from ||A||_2 (third =
+    -5000). A 3e-8 relative error on the pair only: the ratio is the largest error over
+    ten times eps ||A||_2 kappa_i / |p_i| (from the left and right eigenvectors, paired with
+    the nearest eigenvalue), computed here."""
+    from app.engine.stability.rootlocus import _direct_check
+
+    V = np.array([[1.0, 1.0], [v21, v21 + delta]])
+    A = np.zeros((3, 3))
+    A[:2, :2] = V @ np.diag([-1.0, -2.0]) @ np.linalg.inv(V)
+    A[2, 2] = third
+    lam = np.array([-1.0, -2.0, third])
+    loop = RankOneLoop.build(A, np.zeros(3), np.zeros(3))
+    tr = _Tracker(loop, lambda k: float(k), None)
+    got = lam * (1.0 + np.array([3e-8, 3e-8, 0.0]))
+    worst, ratio, _ = _direct_check(tr, np.array([0.0]), got[None, :], None)
+    w, vl, vr = scipy.linalg.eig(loop.A0, left=True, right=True)
+    kap = np.linalg.norm(vl, axis=0) * np.linalg.norm(vr, axis=0) / np.abs(np.sum(vl.conj() * vr, axis=0))
+    kap = kap[[int(np.argmin(np.abs(w - p))) for p in lam]]
+    # the error against the reference eig itself (its own error is of order eps kappa ||A||)
+    ref = np.linalg.eigvals(loop.A0)
+    ref = ref[[int(np.argmin(np.abs(ref - p))) for p in lam]]
+    mag = np.maximum(np.abs(ref), 1.0)
+    tol = np.maximum(1e-9, 10.0 * np.finfo(float).eps * np.linalg.norm(loop.A0, 2) * kap / mag)
+    rel = np.abs(got - ref) / mag
+    assert worst == pytest.approx(np.max(rel), rel=1e-9) and worst == pytest.approx(3e-8, rel=0.2)
+    assert ratio == pytest.approx(np.max(rel / tol), rel=1e-2) and ratio < 1.0
