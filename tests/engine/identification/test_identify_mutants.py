@@ -1080,3 +1080,16 @@ def test_weak_modes_count_only_the_measured_channels() -> None:
     assert share < 0.05
     out = idm._weak_modes(fit, fd, ["y"], ["u", "v"], sigma)
     assert len(out) == 1 and out[0][2] == pytest.approx(share, rel=1e-9)
+
+
+def test_problem_design_and_constraint_with_two_real_poles() -> None:
+    sig2, Br2, Cr2 = np.array([-30.0, -7.0]), np.vstack([BR, [[1.0, 0.2, -0.5]]]), np.column_stack([CR, [0.3, 0.9]])
+    Y = pole_residue(S, LAM, sig2, BC, Br2, CC, Cr2)
+    prob = idm._Problem(S, Y, np.ones(Y.shape), 2, 2, [0, 1], [2, 0], 2)
+    X = prob.design(LAM, sig2, BC, Br2)
+    x = np.column_stack([CC[:, 0].real, CC[:, 0].imag, CC[:, 1].real, CC[:, 1].imag, Cr2])
+    np.testing.assert_allclose(np.einsum("ifn,on->oif", X, x), Y, rtol=1e-12)
+    E, N = prob.constraint(BC, Br2)
+    CB = 2 * np.einsum("ok,ki->oi", CC, BC).real + Cr2 @ Br2
+    np.testing.assert_allclose(x @ E.T, CB, rtol=1e-12)
+    np.testing.assert_allclose(E @ N, 0.0, atol=1e-13)
