@@ -600,3 +600,22 @@ def test_every_block_is_named_in_its_refusal(name: str) -> None:
     with pytest.raises(DimensionMismatchError) as exc2:
         plant_from_arrays(**a)
     assert exc2.value.field == f"plant.{name}" and exc2.value.detail.startswith(f"{name} must be a matrix")
+
+
+def test_performance_role_must_be_names() -> None:
+    with pytest.raises(InvalidParameterError) as exc:
+        from_model(_two_mass(), roles={"performance": []})
+    assert exc.value.field == "roles.performance" and exc.value.detail.startswith("roles.performance must be")
+
+
+def test_measured_feedthrough_of_the_control_and_two_controls() -> None:
+    D = np.zeros((4, 2))
+    D[1, 0] = 0.25   # y_t sees u directly
+    p = from_model(_two_mass(D=D), roles={"measured": ["y_t", "y_a"]}, weights={"control": 1.0})
+    np.testing.assert_array_equal(p.D22, [[0.25], [0.0]])
+    sys_ = _two_mass()
+    two = StateSpace.from_arrays(sys_.A, np.hstack([sys_.B[:, [0]], sys_.B[:, [0]] * 0.5, sys_.B[:, [1]]]), sys_.C,
+                                 None, ["u1", "u2", "w"], list(sys_.outputs))
+    q = from_model(two, roles={"control": ["u1", "u2"]}, weights={"control": 0.3})
+    np.testing.assert_array_equal(q.D12, [[0.0, 0.0], [0.3, 0.0], [0.0, 0.3]])
+    assert q.z_names == ("y_t", "0.3*u1", "0.3*u2") and q.C1.shape == (3, 4)
