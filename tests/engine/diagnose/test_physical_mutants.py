@@ -677,3 +677,16 @@ def test_targets_of_an_accepted_rig_do_not_reuse_the_models_modal_data(rig, al_s
     for k in lam:
         assert abs(lam[k]) == pytest.approx(kd_modes[k - 1].omega_n_rad_s, rel=1e-6)
         assert -lam[k].real / abs(lam[k]) == pytest.approx(kd_modes[k - 1].zeta, rel=1e-4)
+
+
+def test_two_leaders_make_a_group(rig, model, two_setup) -> None:
+    """With only the two parameters that are off tried, both are refined and the group is proposed."""
+    fd, sh0, _ = two_setup
+    from dataclasses import replace
+
+    sh = replace(sh0, extra={})
+    prop = ph.proposer(rig, model, [fd], sh, parameters=[AL, KD])
+    cands = prop(sh, Parts.identity(sh.n), [])
+    groups = [c for c in cands if "members" in c.data]
+    assert len(groups) == 1 and set(groups[0].target["parameter"].split(" + ")) == {AL, KD}
+    assert len(cands) == 3 and all(not c.data.get("screened_only") for c in cands)
