@@ -903,8 +903,11 @@ def test_fit_warnings_each_condition() -> None:
     assert len(t) == 1 and "noise is 0.31 of the response" in t[0]
     assert warn(noise=SimpleNamespace(sigma=noise.sigma, level=0.29)) == []
     # a mode under 5 % of the noise energy: the pair named by frequency and damping, a real pole as such
-    t = warn(noise=SimpleNamespace(sigma=np.full(G.shape, 10.0 * np.abs(G).max()), level=0.1))
+    big = np.full(G.shape, 10.0 * np.abs(G).max())
+    t = warn(noise=SimpleNamespace(sigma=big, level=0.1))
     assert len(t) == 1 and "the pair at 200 rad/s (zeta 0.01) carries" in t[0] and "hardly support" in t[0]
+    share = float(np.sum(np.abs(G) ** 2) / np.sum(big**2))  # the block is the whole model here
+    assert f"carries {100 * share:.2g} % of the noise energy" in t[0]
     A = np.array([[-200.0]])
     rfit = idm._Fit(A, np.array([[1.0]]), np.array([[1.0]]), 2, 1, True, "", 0.0)
     best = idm._Trial(1, rfit, sys, SimpleNamespace(chi2_per_dof=1.0), 0.0, 0.0)  # type: ignore[arg-type]
