@@ -417,3 +417,14 @@ def test_model_root_locus_reasons_name_the_gain_path() -> None:
     assert len(out["modes"]) == 2
     for m in out["modes"]:
         assert "under the gain from 0 to 1e+06 (" in m["reason"]
+
+
+def test_pd_optimum_answer_of_another_input(rig) -> None:  # type: ignore[no-untyped-def]
+    from app.engine.stability.pdopt import pd_optimum
+
+    out = analysis.pd_optimum_analysis(rig, 5.0, 1500.0, 9, "y_t", "u")
+    ref = pd_optimum(rig, 5.0, 1500.0, 9, "y_t", "u").to_dict()
+    w = pd_optimum(rig, 5.0, 1500.0, 9, "y_t", "w").to_dict()
+    assert ref["b_max_base"] != w["b_max_base"]
+    for key, val in ref.items():
+        assert out[key] == val, key
