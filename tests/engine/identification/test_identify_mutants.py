@@ -1096,3 +1096,28 @@ def test_problem_design_and_constraint_with_two_real_poles() -> None:
     CB = 2 * np.einsum("ok,ki->oi", CC, BC).real + Cr2 @ Br2
     np.testing.assert_allclose(x @ E.T, CB, rtol=1e-12)
     np.testing.assert_allclose(E @ N, 0.0, atol=1e-13)
+
+
+def test_light_modes_left_two_modes_need_the_four_pole_fit() -> None:
+    w = np.linspace(100.0, 400.0, 60)
+    fd = FrequencyData(w, (("y", "u"),), np.ones((1, w.size), complex))
+    r = light_residual(250.0, 0.01, 1.0, w) + light_residual(330.0, 0.008, 0.8, w)
+    got = idm._light_modes_left(fd, r, np.full(r.shape, 1e-3), (100.0, 400.0))
+    assert len(got) == 2
+    np.testing.assert_allclose([a for a, _ in got], [250.0, 330.0], rtol=1e-6)
+    np.testing.assert_allclose([z for _, z in got], [0.01, 0.008], rtol=1e-4)
+
+
+def test_light_modes_left_not_named_when_the_fit_explains_little_of_the_excess() -> None:
+    # white residual 3 times the noise with a light mode carrying a few per cent of it: no pair
+    # explains 30 % of the excess, so none is named
+    w = np.linspace(100.0, 400.0, 60)
+    fd = FrequencyData(w, (("y", "u"),), np.ones((1, w.size), complex))
+    rng = np.random.default_rng(7)
+    white = 3.0 * (rng.standard_normal((1, w.size)) + 1j * rng.standard_normal((1, w.size))) / math.sqrt(2)
+    mode = light_residual(250.0, 0.01, 1.0, w)
+    mode *= 0.2 * math.sqrt(float(np.sum(np.abs(white) ** 2)) / float(np.sum(np.abs(mode) ** 2)))
+    assert idm._light_modes_left(fd, white + mode, np.ones((1, w.size)), (100.0, 400.0)) == []
+    # the same mode at 3 times the white residual's energy is named
+    got = idm._light_modes_left(fd, white + mode * math.sqrt(75.0), np.ones((1, w.size)), (100.0, 400.0))
+    assert any(abs(a - 250.0) < 2.0 for a, _ in got)
