@@ -562,3 +562,67 @@ def test_json_ready() -> None:
     got = json_ready({"a": np.float64(np.inf), 1: [np.int64(3), np.bool_(True), -math.inf, math.nan, 1.5], "s": "x"})
     assert got == {"a": None, "1": [3, True, None, None, 1.5], "s": "x"}
     assert type(got["1"][0]) is int and type(got["1"][1]) is bool
+
+
+# --------------------------------------------------------------------------- second round
+
+
+def test_b_max_and_baseline_on_a_channel_with_another_input() -> None:
+    sys = model()
+    bm, _ = brute_b_max(sys, "y_t", "u")
+    got = one({"kind": "b_max", "output": "y_t", "input": "u", "min": 1.0}, Subject(sys))
+    assert got["value"] == pytest.approx(bm, rel=1e-6)
+    new = model(truth.shifted_tool_mode(1.01))
+    got = one({"kind": "baseline", "output": "y_t", "input": "u", "max_b_max_drop": 0.5}, Subject(new, baseline=sys))
+    assert got["evidence"]["b_max_baseline"] == pytest.approx(bm, rel=1e-6)
+    assert got["evidence"]["b_max_model"] == pytest.approx(brute_b_max(new, "y_t", "u")[0], rel=1e-6)
+
+
+def test_a_b_max_drop_exactly_at_the_limit_passes() -> None:
+    base, new = oscillator(100.0, 0.05), oscillator(100.0, 0.03)
+    d = one({"kind": "baseline", "max_b_max_drop": 0.9}, Subject(new, baseline=base))["value"]["b_max_drop"]
+    assert d == pytest.approx(1 - (0.03 * 1.03) / (0.05 * 1.05), rel=1e-6)
+    assert one({"kind": "baseline", "max_b_max_drop": d}, Subject(new, baseline=base))["passed"]
+
+
+def test_bind_does_not_check_the_channel_of_a_damping_check() -> None:
+    # the damping check's output/input are kept for the signature; mode names do not depend on them
+    got = one({"kind": "damping", "output": "nope", "omega_rad_s": 100.0, "min_zeta": 0.01},
+              Subject(oscillator(100.0, 0.02)))
+    res = evaluate(_policy([{"kind": "damping", "output": "nope", "omega_rad_s": 100.0, "min_zeta": 0.01}]),
+                   Subject(oscillator(100.0, 0.02)))
+    assert got["passed"] and res.checks[0].passed
+
+
+@pytest.mark.parametrize(("poles", "listed"), [([0.0, -1.0], ["0+0j"]), ([0.0, 0.5], ["0+0j", "0.5+0j"]),
+                                                ([0.5, -1.0], ["0.5+0j"])])
+def test_controller_closed_loop_poles_at_and_just_right_of_zero(poles: list[float], listed: list[str]) -> None:
+    n = len(poles)
+    sys = StateSpace.from_arrays(np.diag(poles), np.ones((n, 2)), np.eye(n)[:1], None, ["u", "w"], ["y_t"])
+    spec = ControllerSpec.from_dict({"K": [[0.0]], "inputs": ["y_t"], "outputs": ["u"]})
+    got = one({"kind": "controller", "max_peak_effort": 1.0}, Subject(sys, controller=spec))
+    assert got["value"] == {"stabilising": False, "max_real_part": max(poles)}
+    assert not got["passed"]
+    shown = got["detail"].split("unstable poles ")[1].split(";")[0].split(", ")
+    assert sorted(complex(x).real for x in shown) == sorted(complex(x).real for x in listed)
+
+
+def test_fit_per_channel_worst_over_levels_in_either_order() -> None:
+    delayed, clean = measured(delay_s=3e-4)[0], measured(seed=5)[0]
+    a = one({"kind": "fit", "max_nrmse": 5.0}, Subject(model(), [delayed]))["evidence"]["per_channel_nrmse"]
+    b = one({"kind": "fit", "max_nrmse": 5.0}, Subject(model(), [clean]))["evidence"]["per_channel_nrmse"]
+    assert all(a[k] > b[k] for k in a)
+    for levels in ([delayed, clean], [clean, delayed]):
+        got = one({"kind": "fit", "max_nrmse": 5.0}, Subject(model(), levels))["evidence"]["per_channel_nrmse"]
+        assert got == a
+
+
+def test_controller_file_defaults() -> None:
+    with pytest.raises(PolicyError) as err:
+        ControllerSpec.from_dict([1])
+    assert err.value.field == "subject.controller"
+    c = ControllerSpec.from_dict({"K": [[1, 2]], "inputs": ["a", "b"], "outputs": ["u"]}).controller
+    assert c.Dk.dtype == np.float64
+    c = ControllerSpec.from_dict({"A": [[-1]], "B": [[1]], "C": [[2]], "D": [[0]], "inputs": ["y"],
+                                  "outputs": ["u"]}).controller
+    assert c.Ak.dtype == c.Bk.dtype == c.Ck.dtype == c.Dk.dtype == np.float64
