@@ -227,3 +227,26 @@ def test_h2_or_nan() -> None:
     except NotConvergedError:   # pragma: no cover - h2_norm returns inf instead
         raise
     assert (math.isnan(h) and note) or h == math.inf
+
+
+def test_small_values_in_the_maps() -> None:
+    # eta = 1 * 0.5 = 0.5 (below 1): b = 2
+    assert d._to_original(_Pr(1.0, 0.5, 1.0), "bmax", 1.0) == 2.0   # type: ignore[arg-type]
+    # poles slower than 1 rad/s: zeta = 0.3 / 0.5; a pole at the origin alone: damping 1
+    np.testing.assert_allclose(d._region_value(np.array([-0.3 + 0.4j, -0.3 - 0.4j]), "min_damping"), 0.6,
+                               rtol=1e-15)
+    assert d._region_value(np.array([0.0 + 0.0j]), "min_damping") == 1.0
+
+
+def test_normalise_output_side_small_or_feedthrough_dominated() -> None:
+    from app.engine.synthesis.plant import Channel
+    # ||Dzu|| dominates the output side
+    ch = Channel(np.array([[1.0], [0.0]]), np.zeros((1, 1)), np.array([[0.0, 0.1]]), np.zeros((1, 1)),
+                 np.array([[7.0]]), "c")
+    out, f = d._normalise(ch)
+    assert f == 7.0 and out.Dzu[0, 0] == 1.0
+    # every output norm below 1: the factor is that norm, not 1
+    ch2 = Channel(np.array([[1.0], [0.0]]), np.zeros((1, 1)), np.array([[0.0, 0.1]]), np.zeros((1, 1)),
+                  np.array([[0.05]]), "c")
+    out2, f2 = d._normalise(ch2)
+    assert f2 == 0.1 and out2.Cz[0, 1] == 1.0
