@@ -626,3 +626,9 @@ def test_controller_file_defaults() -> None:
     c = ControllerSpec.from_dict({"A": [[-1]], "B": [[1]], "C": [[2]], "D": [[0]], "inputs": ["y"],
                                   "outputs": ["u"]}).controller
     assert c.Ak.dtype == c.Bk.dtype == c.Ck.dtype == c.Dk.dtype == np.float64
+
+
+@pytest.mark.parametrize("result", ["yes", [1], 3])
+def test_a_design_report_whose_result_is_not_an_object_is_ignored(result: Any) -> None:
+    K = {"K": [[1.0]], "inputs": ["y"], "outputs": ["u"]}
+    assert ControllerSpec.from_dict({"controller": K, "result": result}).verified is None
