@@ -51,6 +51,19 @@ def test_refusals_of_the_sizes(kw: dict, field: str, msg: str) -> None:
     assert kdsweep.MAX_POINTS == 401
 
 
+def test_every_check_of_the_sweep(rig: RigModel, sweep: KDSweep) -> None:
+    """All the checks below at once: mutmut attributes a module fixture's call of kd_sweep to
+    the first test that uses it and runs only that test against kd_sweep's mutants."""
+    test_grid_is_the_even_grid_plus_the_named_gains(rig, sweep)
+    test_poles_zeros_and_open_loop_poles_in_the_default_radius(rig, sweep)
+    test_frf_grid(sweep)
+    test_to_dict(sweep)
+    test_to_dict_of_an_infinite_boundary_and_no_pinning_zero(sweep)
+    test_lobe_envelope_bounds_and_speeds(sweep)
+    for which in ("first", "last"):
+        test_b_max_and_frf_against_the_closed_loop(rig, sweep, which)
+
+
 @pytest.mark.parametrize("radius", [0.0, float("nan")])
 def test_refusal_of_the_radius(rig: RigModel, radius: float) -> None:
     with pytest.raises(InvalidParameterError) as e:
