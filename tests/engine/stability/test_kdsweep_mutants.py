@@ -206,3 +206,14 @@ def test_to_dict_of_an_infinite_boundary_and_no_pinning_zero(sweep: KDSweep) -> 
     assert d["pinning_zero"] is None
     assert d["lobes"]["b_lim"][0][1] is None and d["lobes"]["b_lim"][0][0] == float(lob[0, 0])
     assert all(v is not None for v in d["lobes"]["b_lim"][1])
+
+
+def test_a_radius_beyond_ten_tool_poles(rig: RigModel) -> None:
+    # the FRF ends at 10 |tool| when the radius is larger; the branches are those within it
+    s = kd_sweep(rig, points=3, frf_points=10, lobe_points=10, radius_rad_s=8000.0)
+    tool = abs(rig.tool_mode.pole)
+    assert s.radius_rad_s == 8000.0 and 10 * tool < 8000.0
+    assert s.frf_omega_rad_s[-1] == pytest.approx(10.0 * tool, rel=1e-12)
+    A0, A1 = rig.kd_affine()
+    eig = np.linalg.eigvals(A0 + s.kd_Ns_per_m[0] * A1)
+    assert s.poles.shape[1] == np.count_nonzero(np.abs(eig) <= 8000.0)
