@@ -513,3 +513,29 @@ def test_discretization_report_notes() -> None:
     cl3 = rep3["closed_loop"]
     assert "continuous loop: " in cl3["note"] and cl3["b_max_continuous"] is None
     assert cl3["note"].startswith("the sampled loop is unstable") and "; continuous loop: " in cl3["note"]
+
+
+def test_defaults_and_integer_input() -> None:
+    dc = discretize([[-1]], [[1]], [[1]], [[0]], 0.1)
+    assert dc.method == "tustin" and dc.prewarp_rad_s is None
+    np.testing.assert_allclose(dc.A, [[(1 - 0.05) / (1 + 0.05)]], rtol=1e-15)
+    st = discretize(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[2]], 0.1)
+    assert st.D.dtype == np.float64 and st.A.dtype == np.float64
+
+
+def test_prewarp_below_one_rad_per_second() -> None:
+    dc = discretize([[A_]], [[B_]], [[C_]], [[D_]], 0.01, "prewarp", 0.5)
+    np.testing.assert_allclose(dc.frequency_response(0.5)[0, 0, 0], C_ * B_ / (0.5j - A_) + D_, rtol=1e-12)
+
+
+def test_controller_a_named_in_its_refusal() -> None:
+    with pytest.raises(DimensionMismatchError) as exc:
+        D.continuous_controller({"A": [["x"]], "B": [[1.0]], "C": [[1.0]], "D": [[0.0]]})
+    assert exc.value.field == "controller.A" and exc.value.detail.startswith("A must be a matrix")
+
+
+def test_pole_list_damping_of_a_slow_pole() -> None:
+    # s = ln(z) / T = -0.5: omega_n 0.5 (below 1), zeta 1
+    p = D.pole_list(np.array([math.exp(-0.05) + 0j]), 0.1)[0]
+    np.testing.assert_allclose(p["omega_n_rad_s"], 0.5, rtol=1e-12)
+    np.testing.assert_allclose(p["zeta"], 1.0, rtol=1e-12)
