@@ -217,3 +217,24 @@ def test_a_radius_beyond_ten_tool_poles(rig: RigModel) -> None:
     A0, A1 = rig.kd_affine()
     eig = np.linalg.eigvals(A0 + s.kd_Ns_per_m[0] * A1)
     assert s.poles.shape[1] == np.count_nonzero(np.abs(eig) <= 8000.0)
+
+
+def test_lobe_speed_range_from_the_base_design(rig: RigModel, sweep: KDSweep) -> None:
+    """The documented range of lobes_from_mu (turning, one tooth, 12 lobes) at the base K_D,
+    from a dense scan of G = frequency_response(rig.with_kd(base)) up to the radius: from the
+    lowest speed of lobe 11 to 1.2 x the highest of lobe 0, over the chatter frequencies with
+    Re G < 0 and depth -1 / (2 Re G) within 20 x its minimum; 2 % for the grids' resolution."""
+    w = np.linspace(1.0, sweep.radius_rad_s, 40001)
+    G = frequency_response(rig.with_kd(sweep.kd_base), w, outputs=["y_t"], inputs=["w"])[0, 0]
+    neg = G.real < 0
+    depth = np.where(neg, -1.0 / (2 * np.where(neg, G.real, -1.0)), np.inf)
+    phase = np.mod(np.pi + 2 * np.angle(-G), 2 * np.pi)
+    keep = neg & (phase > 1e-9) & (depth <= 20 * np.min(depth))
+    hi = 1.2 * np.max(60 * w[keep] / phase[keep])
+    lo = np.min(60 * w[keep] / (2 * np.pi * 11 + phase[keep]))
+    assert sweep.lobe_speed_rpm[0] == pytest.approx(lo, rel=0.02)
+    assert sweep.lobe_speed_rpm[-1] == pytest.approx(hi, rel=0.02)
+    # log spaced
+    np.testing.assert_allclose(np.diff(np.log(sweep.lobe_speed_rpm)),
+                               np.log(sweep.lobe_speed_rpm[-1] / sweep.lobe_speed_rpm[0]) / (LOBE_POINTS - 1),
+                               rtol=1e-9)
