@@ -1121,3 +1121,12 @@ def test_light_modes_left_not_named_when_the_fit_explains_little_of_the_excess()
     # the same mode at 3 times the white residual's energy is named
     got = idm._light_modes_left(fd, white + mode * math.sqrt(75.0), np.ones((1, w.size)), (100.0, 400.0))
     assert any(abs(a - 250.0) < 2.0 for a, _ in got)
+
+
+def test_chi2_per_degree_of_freedom_counts_the_parameters() -> None:
+    # chi2 / (N - n_params) with chi2 = 2 sum |e / sigma|^2 from the model's own response
+    fd = data(std=True, seed=6)
+    res = identify(fd, 2)
+    e = fd.response - frequency_response(res.model, W).reshape(1, -1)
+    chi2 = 2.0 * float(np.sum(np.abs(e / fd.std) ** 2))
+    assert res.fit.chi2_per_dof == pytest.approx(chi2 / (2 * W.size - res.n_params), rel=1e-9)
