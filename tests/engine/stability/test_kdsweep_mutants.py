@@ -238,3 +238,12 @@ def test_lobe_speed_range_from_the_base_design(rig: RigModel, sweep: KDSweep) ->
     np.testing.assert_allclose(np.diff(np.log(sweep.lobe_speed_rpm)),
                                np.log(sweep.lobe_speed_rpm[-1] / sweep.lobe_speed_rpm[0]) / (LOBE_POINTS - 1),
                                rtol=1e-9)
+
+
+def test_range_is_passed_to_the_pd_optimum(rig: RigModel) -> None:
+    s = kd_sweep(rig, 50.0, 600.0, 3, "y_t", "u", frf_points=10, lobe_points=10)
+    opt = pd_optimum(rig, 50.0, 600.0, 41, "y_t", "u")
+    lo, hi = opt.kd_range
+    expected = np.unique(np.concatenate([np.linspace(lo, hi, 3), [opt.kd_base, opt.kd_opt, opt.kd_for_max_b_max]]))
+    np.testing.assert_array_equal(s.kd_Ns_per_m, expected)
+    assert s.input == "u" and s.b_max_max == pytest.approx(opt.b_max_max, rel=1e-9)
