@@ -1130,3 +1130,9 @@ def test_chi2_per_degree_of_freedom_counts_the_parameters() -> None:
     e = fd.response - frequency_response(res.model, W).reshape(1, -1)
     chi2 = 2.0 * float(np.sum(np.abs(e / fd.std) ** 2))
     assert res.fit.chi2_per_dof == pytest.approx(chi2 / (2 * W.size - res.n_params), rel=1e-9)
+    assert isinstance(res.iterations, int) and res.iterations >= 1
+    # the measured-output form's report: the same count, on the transformed model's response
+    mo = identify(fd, 2, velocity_outputs=True, state_form="measured_outputs")
+    e = fd.response - frequency_response(mo.model, W)[0].reshape(1, -1)
+    chi2 = 2.0 * float(np.sum(np.abs(e / fd.std) ** 2))
+    assert mo.fit.chi2_per_dof == pytest.approx(chi2 / (2 * W.size - mo.n_params), rel=1e-9)
