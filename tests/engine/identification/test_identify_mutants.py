@@ -1060,7 +1060,7 @@ def test_weak_modes_with_two_real_poles_after_a_pair() -> None:
     sigma = np.full((1, S.size), 0.02)
     out = idm._weak_modes(fit, fd, ["y"], ["u"], sigma)
     assert [(round(w, 9), z) for w, z, _ in out] == [(30.0, 1.0), (7.0, 1.0)]
-    for (wn, _, share), j in zip(out, (2, 3), strict=True):
+    for (_wn, _, share), j in zip(out, (2, 3), strict=True):
         g = ss_response(A[j:j + 1, j:j + 1], B[j:j + 1], C[:, j:j + 1], S)[0, 0]
         assert share == pytest.approx(float(np.sum(np.abs(g) ** 2) / np.sum(sigma**2)), rel=1e-9)
 
