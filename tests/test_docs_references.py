@@ -14,10 +14,19 @@ DOCS = sorted([*REPO.glob("docs/*.md"), REPO / "README.md"])
 NAME = re.compile(r"\bapp\.engine(?:\.[A-Za-z_][A-Za-z0-9_]*)+")
 
 
+def _mutant_name(text: str, m: re.Match[str]) -> bool:
+    """A mutmut mutant name (``app.engine.x.y.x_fn__mutmut_3``, ``...xǁClassǁmethod...``, globs with
+    ``*``) in docs/testing.md: it names a mutant of the code, not the code."""
+    last = m.group(0).rsplit(".", 1)[-1]
+    follows = text[m.end():m.end() + 1]
+    return (last == "x" or last.startswith("x_")) and ("__mutmut" in last or follows in ("ǁ", "*", ""))
+
+
 def referenced_names() -> list[str]:
     names = set()
     for path in DOCS:
-        names.update(m.group(0) for m in NAME.finditer(path.read_text(encoding="utf-8")))
+        text = path.read_text(encoding="utf-8")
+        names.update(m.group(0) for m in NAME.finditer(text) if not _mutant_name(text, m))
     return sorted(names)
 
 
