@@ -9,6 +9,7 @@ modes as ``R / (s - lambda) + conj`` with residues from numpy's eigen-decomposit
 
 from __future__ import annotations
 
+import importlib
 from math import factorial
 
 import numpy as np
@@ -16,11 +17,10 @@ import pytest
 
 from app.engine.core.errors import InvalidParameterError, NotConvergedError
 from app.engine.core.statespace import StateSpace
-import importlib
-
-am = importlib.import_module("app.engine.diagnose.augment")
 from app.engine.diagnose.base import Effect
 from app.engine.diagnose.residual import NoiseLevel, Shared
+
+am = importlib.import_module("app.engine.diagnose.augment")
 
 W1, Z1, W2, Z2 = 200.0, 0.03, 520.0, 0.02
 FACTOR = 1e3  # model units to measurement units

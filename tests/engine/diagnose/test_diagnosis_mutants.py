@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from app.engine.core.errors import InvalidParameterError
+from app.engine.core.errors import InvalidParameterError, NonFiniteError
 from app.engine.core.fdata import FrequencyData
 from app.engine.core.statespace import StateSpace
 from app.engine.diagnose import diagnosis as dg
@@ -191,7 +191,7 @@ def test_report_to_dict_copies_and_no_augmented_model() -> None:
     di = rep.to_dict(augmented_model_id=7, inline_model=True)
     assert di["augmented_model"] is None and "augmented_model_id" not in di
     bad = DiagnosisReport(float("inf"), "std", {}, {}, {}, {}, [], [], {}, {}, "v", "s", [], [None])
-    with pytest.raises(Exception):
+    with pytest.raises(NonFiniteError):
         bad.to_dict()
 
 

@@ -108,7 +108,7 @@ def test_build_shared_flattens_two_levels_with_std() -> None:
     G0 = 1e-3 * np.concatenate([direct(sys, "y1", "u1", OMEGA), direct(sys, "y2", "u2", OMEGA),
                                 direct(sys, "y2", "u2", om2), direct(sys, "y1", "u2", om2)])
     np.testing.assert_allclose(sh.G0, G0, rtol=1e-10)
-    rep = lambda vals, ns: np.concatenate([np.full(n, v) for v, n in zip(vals, ns)])  # noqa: E731
+    rep = lambda vals, ns: np.concatenate([np.full(n, v) for v, n in zip(vals, ns, strict=True)])  # noqa: E731
     ns = [F, F, F2, F2]
     np.testing.assert_array_equal(sh.out_idx, rep([0, 1, 1, 0], ns))
     np.testing.assert_array_equal(sh.in_idx, rep([0, 1, 1, 1], ns))
@@ -561,7 +561,7 @@ def test_error_figures_pooled_over_levels_by_hand() -> None:
     assert out["phase_rms_deg"] == pytest.approx(np.sqrt(np.mean(ph**2)), rel=1e-10)
     rows = out["per_channel"]
     assert [(r["output"], r["excitation_level"]) for r in rows] == [("y1", 0.5), ("y2", 0.5), ("y1", 2.0), ("y2", 2.0)]
-    for r, (a, b) in zip(rows, sh.segments):
+    for r, (a, b) in zip(rows, sh.segments, strict=True):
         assert r["nrmse"] == pytest.approx(np.sqrt(np.sum(np.abs(e[a:b]) ** 2) / np.sum(np.abs(sh.Gm[a:b]) ** 2)),
                                            rel=1e-10)
     # the level views are built once and kept

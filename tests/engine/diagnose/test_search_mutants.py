@@ -15,9 +15,18 @@ import pytest
 from scipy import stats
 
 from app.engine.diagnose import search as sr
-from app.engine.diagnose.base import KINDS, Components, Effect, Fit, Kind, Parts, fit_effects, response_of
+from app.engine.diagnose.base import (
+    KINDS,
+    Components,
+    Effect,
+    Fit,
+    Kind,
+    Parts,
+    fit_effects,
+    response_of,
+)
 from app.engine.diagnose.residual import NoiseLevel, Shared, chi_square
-from tests.engine.diagnose._flat import CHANNELS, flat
+from tests.engine.diagnose._flat import flat
 
 OMEGA = np.geomspace(50.0, 2000.0, 20)
 

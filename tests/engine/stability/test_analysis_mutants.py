@@ -135,7 +135,7 @@ def lobe_points_closed_form(out: dict, kf: float, teeth: int) -> None:
     """Every lobe point: b_lim = -1 / (2 K_f Re G), n = 60 omega / (N (2 pi k + eps)),
     eps = 3 pi + 2 arg G... checked through the phase condition of the 1-DOF G."""
     for lobe in out["lobes"]:
-        for n, b, w in zip(lobe["spindle_speed_rpm"], lobe["b_lim"], lobe["chatter_frequency_rad_s"]):
+        for n, b, w in zip(lobe["spindle_speed_rpm"], lobe["b_lim"], lobe["chatter_frequency_rad_s"], strict=True):
             G = 1.0 / (K - M * w * w + 1j * C * w)
             assert b == pytest.approx(-1.0 / (2 * kf * G.real), rel=1e-6)
             # the tooth period T = 60 / (N n) holds k + eps / 2 pi waves: w T = 2 pi k + eps
@@ -179,7 +179,7 @@ def test_stability_answer_with_model_milling() -> None:
     setup = MillingSetup(2, 800.0, 0.3, 0.5, "up")
     alpha = averaged_directional_matrix(setup)
     for lobe in mill["lobes"]:
-        for a, w in zip(lobe["b_lim"], lobe["chatter_frequency_rad_s"]):
+        for a, w in zip(lobe["b_lim"], lobe["chatter_frequency_rad_s"], strict=True):
             G = receptance(np.array([w]))[0]
             mu = np.linalg.eigvals(alpha @ G)
             assert min(abs(a - 2 * np.pi / (2 * 800.0 * m.real)) / a for m in mu if m.real > 0) < 1e-5
@@ -195,7 +195,7 @@ def test_milling_x_channel_defaults_to_the_turning_channel() -> None:
 
     axx = averaged_directional_matrix(setup)[0, 0]
     for lobe in out["milling"]["lobes"]:
-        for a, w in zip(lobe["b_lim"], lobe["chatter_frequency_rad_s"]):
+        for a, w in zip(lobe["b_lim"], lobe["chatter_frequency_rad_s"], strict=True):
             g = receptance(np.array([w]))[0][1, 1]
             assert a == pytest.approx(2 * np.pi / (2 * 800.0 * (axx * g).real), rel=1e-5)
 

@@ -191,7 +191,7 @@ def test_to_dict(sweep: KDSweep) -> None:
                         "real": sweep.frf.real.tolist(), "imag": sweep.frf.imag.tolist()}
     assert d["lobes"]["spindle_speed_rpm"] == sweep.lobe_speed_rpm.tolist()
     assert d["lobes"]["b_lim_unit"] == "N/m"
-    for row, ref in zip(d["lobes"]["b_lim"], sweep.lobe_b_lim):
+    for row, ref in zip(d["lobes"]["b_lim"], sweep.lobe_b_lim, strict=True):
         assert row == [None if not np.isfinite(v) else float(v) for v in ref]
 
 

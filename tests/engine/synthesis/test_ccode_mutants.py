@@ -109,7 +109,7 @@ def test_source_arrays_are_the_matrices_to_the_last_bit(nx: int, ny: int, nu: in
     ctrl = _controller(nx, ny, nu)
     src = c_code(ctrl, "k").source
     arr = _arrays(src, "k")
-    for name, M in zip("ABCD", (ctrl.A, ctrl.B, ctrl.C, ctrl.D)):
+    for name, M in zip("ABCD", (ctrl.A, ctrl.B, ctrl.C, ctrl.D), strict=True):
         r, c = M.shape
         want = np.zeros((max(r, 1), max(c, 1)))   # a zero-size dimension is padded to 1 with zeros
         want[:r, :c] = M

@@ -15,7 +15,6 @@ from typing import Any
 
 import control
 import numpy as np
-import pytest
 import scipy.linalg
 
 from app.engine.core import modes
