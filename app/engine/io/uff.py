@@ -323,8 +323,9 @@ def _shared_grid(frfs: dict[tuple[str, str], tuple[int, np.ndarray, np.ndarray]]
     """The one frequency grid every FRF and coherence record shares (each coherence with its FRF)."""
     keys = list(frfs)
     k0, grid, _ = frfs[keys[0]]
-    # every record's own grid: a coherence's too, not its FRF's (frfs.get(chan) or cohs[chan] took the FRF's)
-    for (k, w, _), chan in [(frfs[c], c) for c in keys[1:]] + [(cohs[c], c) for c in cohs]:
+    # each record on its own grid: a coherence is checked by its grid, not its FRF's
+    records = [(c, frfs[c]) for c in keys[1:]] + [(c, cohs[c]) for c in cohs]
+    for chan, (k, w, _) in records:
         if w.shape != grid.shape or not np.allclose(w, grid, rtol=1e-12, atol=0.0):
             raise UffRecordError(
                 f"record[{k}] ({chan[0]}/{chan[1]}) is on a different frequency grid ({w.size} points, "

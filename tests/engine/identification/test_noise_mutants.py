@@ -20,19 +20,7 @@ from app.engine.identification.noise import (
     annihilators,
     estimate_noise,
 )
-
-CHANNELS = (("y_a", "u"), ("y_t", "w"))
-
-
-def two_mode_frf(w: np.ndarray) -> np.ndarray:
-    s = 1j * w
-    g1 = 1e4 / (s**2 + 2 * 0.05 * 200 * s + 200**2) + 2e4 / (s**2 + 2 * 0.02 * 540 * s + 540**2)
-    g2 = 3e4 / (s**2 + 2 * 0.05 * 200 * s + 200**2) - 1e4 / (s**2 + 2 * 0.02 * 540 * s + 540**2)
-    return np.vstack([g1, g2])
-
-
-def complex_noise(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    return (rng.standard_normal(shape) + 1j * rng.standard_normal(shape)) / np.sqrt(2.0)
+from tests.engine.identification.test_identify_noise import CHANNELS, complex_noise, two_mode_frf
 
 
 def null_vectors(w: np.ndarray, degree: int) -> np.ndarray:
