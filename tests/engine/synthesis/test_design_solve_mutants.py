@@ -1,0 +1,352 @@
+"""Mutation tests of the LMI-solving parts of synthesis/design.py (docs/testing.md).
+
+Small plants (one or two modes), each design checked against an independent computation:
+the Riccati solution by scipy, the closed loop's norms by a dense frequency scan or a
+Lyapunov equation solved here, b_max by a dense scan of Re G, the pole regions by numpy
+eigenvalues, and the closed-form optimum of a scalar plant.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.optimize
+
+from app.engine.core.errors import InvalidParameterError, NotConvergedError
+from app.engine.stability.bmax import force_per_length_unit
+from app.engine.synthesis import design as d
+from app.engine.synthesis import plant_from_arrays
+from app.engine.synthesis.design import Check, Constraints, SynthesisResult, synthesize
+from app.engine.synthesis.verify import Controller
+
+W = np.logspace(-3, 3, 40001)
+
+
+# --------------------------------------------------------------------------- helpers (independent)
+
+def _osc(k: float = 4.0, c: float = 0.4, cross: float = 0.3, r: float = 0.5) -> Any:
+    """x'' + c x' + k x = u + w; z = [x, cross x', r u] (N = C1^T D12 != 0 when cross != 0
+    ... no: D12 sits on its own row), cutting channel w -> x."""
+    A = np.array([[0.0, 1.0], [-k, -c]])
+    B1 = np.array([[0.0], [1.0]])
+    B2 = np.array([[0.0], [1.0]])
+    C1 = np.array([[1.0, 0.0], [0.0, cross], [0.0, 0.0]])
+    D12 = np.array([[0.0], [0.0], [r]])
+    return plant_from_arrays(A, B1, B2, C1, np.eye(2), None, D12, None, cutting=(0, 0))
+
+
+def _osc_cross() -> Any:
+    """z = [x, x' + 0.5 u]: a cross weight N = C1^T D12 != 0."""
+    A = np.array([[0.0, 1.0], [-4.0, -0.4]])
+    B1 = np.array([[0.0], [1.0]])
+    B2 = np.array([[0.0], [1.0]])
+    C1 = np.array([[1.0, 0.0], [0.0, 1.0]])
+    D12 = np.array([[0.0], [0.5]])
+    return plant_from_arrays(A, B1, B2, C1, np.eye(2), None, D12, None, cutting=(0, 0))
+
+
+def _freq(A: Any, B: Any, C: Any, D: Any, w: Any = W) -> Any:
+    """G(j w) for every w, shape (len(w), ny, nu), by the eigen-decomposition of A."""
+    lam, V = np.linalg.eig(A)
+    CV, WB = C @ V, np.linalg.solve(V, B)
+    return np.einsum("ik,wk,kj->wij", CV, 1.0 / (1j * np.asarray(w)[:, None] - lam[None, :]), WB) + D
+
+
+def _hinf_scan(A: Any, B: Any, C: Any, D: Any) -> float:
+    G = _freq(A, B, C, D)
+    s = np.array([np.linalg.norm(g, 2) for g in G])
+    k = int(np.argmax(s))
+    lo, hi = W[max(k - 1, 0)], W[min(k + 1, W.size - 1)]
+    f = lambda x: -np.linalg.norm(C @ np.linalg.solve(1j * x * np.eye(A.shape[0]) - A, B) + D, 2)  # noqa: E731
+    r = scipy.optimize.minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
+    return max(float(s.max()), -float(r.fun), float(np.linalg.norm(D, 2)))
+
+
+def _h2_gram(A: Any, B: Any, C: Any) -> float:
+    Wc = scipy.linalg.solve_continuous_lyapunov(A, -B @ B.T)
+    return float(np.sqrt(np.trace(C @ Wc @ C.T)))
+
+
+def _sf_loop(p: Any, K_y: Any) -> tuple[Any, Any, Any, Any]:
+    """The closed loop w -> z of u = K_y y, y = C2 x (D21 = D22 = 0)."""
+    Kx = K_y @ p.C2
+    return p.A + p.B2 @ Kx, p.B1, p.C1 + p.D12 @ Kx, p.D11
+
+
+def _bmax_scan(A: Any, b: Any, c: Any) -> tuple[float, float]:
+    """b_max = -1 / (2 min Re G) and the frequency of the minimum, by a dense scan refined."""
+    G = _freq(A, b, c, np.zeros((1, 1)))[:, 0, 0].real
+    k = int(np.argmin(G))
+    lo, hi = W[max(k - 1, 0)], W[min(k + 1, W.size - 1)]
+    f = lambda x: float((c @ np.linalg.solve(1j * x * np.eye(A.shape[0]) - A, b))[0, 0].real)  # noqa: E731
+    r = scipy.optimize.minimize_scalar(f, bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
+    m = min(float(G[k]), float(r.fun))
+    return -1.0 / (2.0 * m), float(r.x)
+
+
+def _check(res: Any, name: str) -> Check:
+    found = [c for c in res.checks if c.name == name]
+    assert len(found) == 1, [c.name for c in res.checks]
+    return found[0]
+
+
+# --------------------------------------------------------------------------- lqr
+
+def test_lqr_against_riccati_and_gramian() -> None:
+    p = _osc_cross()
+    r = synthesize(p, "lqr")
+    A, B, C1, D12 = p.A, p.B2, p.C1, p.D12
+    Q, R, N = C1.T @ C1, D12.T @ D12, C1.T @ D12
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R, s=N)
+    K = -np.linalg.solve(R, B.T @ P + N.T)
+    assert np.allclose(r.K, K, rtol=1e-7, atol=1e-9)
+    assert np.allclose(r.controller.Dk, K, rtol=1e-7, atol=1e-9) and r.controller.order == 0
+    assert np.allclose(r.extra["lqr"]["K_riccati"], K, rtol=1e-9)
+    assert np.allclose(r.extra["lqr"]["K_lmi"], K, rtol=1e-6)
+    rel = np.linalg.norm(np.array(r.extra["lqr"]["K_lmi"]) - K) / np.linalg.norm(K)
+    assert r.extra["lqr"]["relative_difference"] == pytest.approx(rel, rel=1e-3, abs=1e-12)
+    assert r.extra["lqr"]["relative_difference"] < 1e-6
+    assert r.extra["lqr"]["convention"] == "u = K x"
+    # LQ cost: sqrt(trace B1^T P B1) = the closed loop's H2 norm (Gramian)
+    cost = float(np.sqrt(np.trace(p.B1.T @ P @ p.B1)))
+    Acl, Bcl, Ccl, _ = _sf_loop(p, K)
+    assert _h2_gram(Acl, Bcl, Ccl) == pytest.approx(cost, rel=1e-9)
+    assert r.achieved == pytest.approx(cost, rel=1e-8)
+    assert r.bound == pytest.approx(cost, rel=1e-5) and r.optimum == r.bound
+    assert r.metrics["h2"] == pytest.approx(cost, rel=1e-8)
+    assert r.metrics["hinf"] == pytest.approx(_hinf_scan(Acl, Bcl, Ccl, p.D11), rel=1e-6)
+    poles = np.sort_complex(np.linalg.eigvals(Acl))
+    assert np.allclose(np.sort_complex(r.closed_loop_poles), poles, atol=1e-9)
+    assert [c.name for c in r.checks] == ["stability", "lqr_gain_agreement", "lq_cost"]
+    st = _check(r, "stability")
+    assert st.ok and st.bound is None and st.achieved == pytest.approx(float(np.max(poles.real)), abs=1e-9)
+    ag = _check(r, "lqr_gain_agreement")
+    assert ag.ok and ag.bound == 1e-6 and ag.achieved == r.extra["lqr"]["relative_difference"] and ag.note == ""
+    lq = _check(r, "lq_cost")
+    assert lq.ok and lq.bound == r.bound and lq.achieved == r.achieved and lq.note == ""
+    assert r.verified and r.reason == "" and r.method == "lqr" and r.structure == "state_feedback"
+    assert r.solver == "clarabel" and r.solver_status == "optimal" and r.scaling == "modal"
+    assert r.u_names == p.u_names and r.y_names == p.y_names and r.constraints == Constraints()
+    t = r.timings_s
+    assert set(t) == {"riccati", "lmi", "total"} and 0 < t["riccati"] and 0 < t["lmi"]
+    assert t["riccati"] + t["lmi"] <= t["total"] < 30
+    # the cutting metrics of the closed loop (w -> x)
+    bm, wc = _bmax_scan(Acl, p.cutting.Bw, p.cutting.Cz)
+    assert r.metrics["b_max"] == pytest.approx(bm, rel=1e-6)
+    assert r.metrics["chatter_frequency_rad_s"] == pytest.approx(wc, rel=1e-3)
+
+
+def test_lqr_with_scs_and_unscaled_units() -> None:
+    # a plant whose states differ by 1e3 in scale: the LMI runs in scaled units, the gain
+    # still matches the Riccati gain (the scaling is undone)
+    T = np.diag([1e-3, 1.0])
+    p0 = _osc_cross()
+    A = np.linalg.inv(T) @ p0.A @ T
+    p = plant_from_arrays(A, np.linalg.inv(T) @ p0.B1, np.linalg.inv(T) @ p0.B2, p0.C1 @ T,
+                          np.eye(2), None, p0.D12, None)
+    r = synthesize(p, "lqr")
+    Q, R, N = p.C1.T @ p.C1, p.D12.T @ p.D12, p.C1.T @ p.D12
+    P = scipy.linalg.solve_continuous_are(p.A, p.B2, Q, R, s=N)
+    K = -np.linalg.solve(R, p.B2.T @ P + N.T)
+    assert np.allclose(r.K, K, rtol=1e-7)
+    assert np.allclose(r.extra["lqr"]["K_lmi"], K, rtol=1e-6)
+    assert "b_max" not in r.metrics  # no cutting channel
+
+
+@pytest.mark.parametrize(("cons", "field"), [
+    ({"min_damping": 0.3}, "constraints.min_damping"),
+    ({"max_control_gain": 3.0, "min_decay_rate": 0.1}, "constraints.min_decay_rate"),
+    ({"max_control_hinf": 3.0}, "constraints.max_control_hinf"),
+])
+def test_lqr_refuses_constraints(cons: dict[str, float], field: str) -> None:
+    with pytest.raises(InvalidParameterError, match="lqr takes no constraints") as e:
+        synthesize(_osc_cross(), "lqr", constraints=cons)
+    assert e.value.field == field
+    assert str(sorted(cons, key=d.CONSTRAINT_NAMES.index)) in str(e.value)
+
+
+def test_lqr_refusals() -> None:
+    p = _osc_cross()
+    # output feedback (one measurement)
+    po = plant_from_arrays(p.A, p.B1, p.B2, p.C1, np.array([[1.0, 0.0]]), None, p.D12, None)
+    with pytest.raises(InvalidParameterError, match="state measured") as e:
+        synthesize(po, "lqr")
+    assert e.value.field == "roles.measured"
+    pd = plant_from_arrays(p.A, p.B1, p.B2, p.C1, np.eye(2), np.array([[0.0], [0.1]]), p.D12, None)
+    with pytest.raises(InvalidParameterError, match="D11 = 0") as e:
+        synthesize(pd, "lqr")
+    assert e.value.field == "plant.D11"
+    # no control weight: R = 0
+    pr = plant_from_arrays(p.A, p.B1, p.B2, p.C1, np.eye(2), None, np.zeros((2, 1)), None)
+    with pytest.raises(InvalidParameterError, match="full column rank") as e:
+        synthesize(pr, "lqr")
+    assert e.value.field == "weights.control"
+
+
+def test_lqr_riccati_without_a_stabilising_solution() -> None:
+    # x' = u + w, z = [0 x; u]: the pole at 0 is unobservable in the cost (Q = 0), on the
+    # imaginary axis: no stabilising Riccati solution exists
+    p = plant_from_arrays([[0.0]], [[1.0]], [[1.0]], [[0.0], [0.0]], [[1.0]], None, [[0.0], [1.0]], None)
+    with pytest.raises((NotConvergedError, d.VerificationError)) as e:
+        synthesize(p, "lqr")
+    assert e.value.field in ("plant", "method")
+
+
+# --------------------------------------------------------------------------- cutting metrics, mode names
+
+def _two_mode_plant(measure_tool: bool = False) -> Any:
+    """Two uncoupled oscillators: x1 (actuator, 3 rad/s) and x2 (tool, 10 rad/s); u drives
+    both, the cutting force w only the tool; the tool displacement is the cutting output."""
+    w1, z1, w2, z2 = 3.0, 0.05, 10.0, 0.02
+    A = np.zeros((4, 4))
+    A[0, 2] = A[1, 3] = 1.0
+    A[2, 0], A[2, 2] = -w1**2, -2 * z1 * w1
+    A[3, 1], A[3, 3] = -w2**2, -2 * z2 * w2
+    B1 = np.array([[0.0], [0.0], [0.0], [1.0]])
+    B2 = np.array([[0.0], [0.0], [1.0], [0.5]])
+    C1 = np.vstack([np.array([[0.0, 1.0, 0.0, 0.0]]), np.zeros((1, 4))])
+    D12 = np.array([[0.0], [1.0]])
+    ys = ["y_a", "y_t", "dy_a", "dy_t"] if measure_tool else ["y_a", "q", "dy_a", "dq"]
+    return plant_from_arrays(A, B1, B2, C1, np.eye(4), None, D12, None, y_names=ys, cutting=(0, 0))
+
+
+def _zeta_wn(lam: complex) -> tuple[float, float]:
+    return -lam.real / abs(lam), abs(lam)
+
+
+@pytest.mark.parametrize("measure_tool", [False, True])
+def test_open_loop_mode_names_by_participation(measure_tool: bool) -> None:
+    p = _two_mode_plant(measure_tool)
+    ms = d.open_loop_mode_names(p)
+    lam = np.linalg.eigvals(p.A)
+    up = sorted((x for x in lam if x.imag > 0), key=abs)
+    tool, pitch = ms.get("tool"), ms.get("pitching")
+    assert tool is not None and pitch is not None
+    assert tool.pole == pytest.approx(up[1], abs=1e-9) and pitch.pole == pytest.approx(up[0], abs=1e-9)
+    assert tool.zeta == pytest.approx(_zeta_wn(up[1])[0], rel=1e-9) and tool.omega_n_rad_s == pytest.approx(10.0, rel=1e-12)
+    assert pitch.zeta == pytest.approx(0.05, rel=1e-9) and pitch.omega_n_rad_s == pytest.approx(3.0, rel=1e-12)
+    assert "y_t" in ms.output_names and ms.n_states == 4
+    # the tool mode's share at y_t is (nearly) all of it: uncoupled, x2 alone is seen there
+    assert tool.participation["y_t"] == pytest.approx(1.0, abs=1e-12)
+    assert pitch.participation["y_a"] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_open_loop_mode_names_without_cutting_or_inputs_of_w() -> None:
+    p0 = _two_mode_plant()
+    p = plant_from_arrays(p0.A, p0.B1, p0.B2, p0.C1, np.eye(4), None, p0.D12, None, y_names=list(p0.y_names))
+    ms = d.open_loop_mode_names(p)
+    assert ms.get("tool") is None and "y_t" not in ms.output_names
+    assert [m.name for m in ms.modes] == ["mode_1", "mode_2"]
+    assert [m.omega_n_rad_s for m in ms.modes] == pytest.approx([3.0, 10.0], rel=1e-12)
+    # u alone does not reach the pitching mode; only w's column... B1 and B2 are both used:
+    # a plant whose u reaches the tool mode only, w the actuator mode only still names both
+    B1 = np.array([[0.0], [0.0], [1.0], [0.0]])
+    B2 = np.array([[0.0], [0.0], [0.0], [1.0]])
+    for b1, b2 in ((B1, B2), (B2, B1)):
+        q = plant_from_arrays(p0.A, b1, b2, p0.C1, np.eye(4), None, p0.D12, None,
+                              y_names=list(p0.y_names), cutting=(0, 0))
+        ms = d.open_loop_mode_names(q)
+        assert ms.get("tool") is not None and ms.get("pitching") is not None
+        assert ms.get("tool").omega_n_rad_s == pytest.approx(10.0)
+
+
+def test_cutting_metrics_against_a_direct_scan() -> None:
+    p = _two_mode_plant()
+    K = np.array([[-2.0, -1.0, -0.6, -0.3]])  # a hand-picked stabilising gain on the states
+    Acl = p.A + p.B2 @ K
+    assert np.max(np.linalg.eigvals(Acl).real) < 0
+    out = d.cutting_metrics(p, Controller.static(K))
+    bm, wc = _bmax_scan(Acl, p.cutting.Bw, p.cutting.Cz)
+    assert out["b_max"] == pytest.approx(bm, rel=1e-6)
+    assert out["chatter_frequency_rad_s"] == pytest.approx(wc, rel=1e-3)
+    assert out["b_max_unit"] == force_per_length_unit(dict(p.units or {})) == "N/m"
+    assert "b_max_note" not in out
+    # peak control per cutting force: max over w of |K (jw - Acl)^-1 b_w|
+    peak = _hinf_scan(Acl, p.cutting.Bw, K, np.zeros((1, 1)))
+    assert out["peak_control_per_cutting_force"] == pytest.approx(peak, rel=1e-6)
+    # the tool mode's continuation: the closed-loop pole nearest 10 rad/s
+    lam = [x for x in np.linalg.eigvals(Acl) if x.imag > 0]
+    tool = min(lam, key=lambda x: abs(abs(x) - 10.0))
+    assert out["tool_mode_frequency_rad_s"] == pytest.approx(abs(tool), rel=1e-6)
+    assert out["tool_mode_zeta"] == pytest.approx(-tool.real / abs(tool), rel=1e-6)
+    assert out["limiting_mode"]["distance_rad_s"] == pytest.approx(
+        min(abs(abs(x) - wc) for x in lam), rel=1e-3, abs=1e-3)
+    # the open-loop names can be given: the same names as the participation rule
+    out2 = d.cutting_metrics(p, Controller.static(K), Acl, d.open_loop_mode_names(p))
+    assert out2["tool_mode_zeta"] == out["tool_mode_zeta"]
+    # other names given: the tool mode is then what they say (none here)
+    from app.engine.core import modes
+    none = modes.ModeSet((), (), 4)
+    out3 = d.cutting_metrics(p, Controller.static(K), Acl, none)
+    assert out3["tool_mode_zeta"] is None
+
+
+def test_cutting_metrics_without_a_stability_limit() -> None:
+    # x' = -x + u + w, cutting w -> x: G = 1/(s + 1 - k) has Re G > 0 at every frequency
+    p = plant_from_arrays([[-1.0]], [[1.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], None, [[0.0], [1.0]], None,
+                          cutting=(0, 0))
+    out = d.cutting_metrics(p, Controller.static(np.array([[-0.5]])))
+    assert out["b_max"] == float("inf")
+    assert out["chatter_frequency_rad_s"] is None
+    assert out["b_max_note"] == "no stability limit"
+    assert "b_max_unit" not in out
+    # peak control per cutting force: |k / (s + 1.5)| at s = 0
+    assert out["peak_control_per_cutting_force"] == pytest.approx(0.5 / 1.5, rel=1e-9)
+    assert out["limiting_mode"] is None
+
+
+# --------------------------------------------------------------------------- result types
+
+def test_check_to_dict_values_and_nulls() -> None:
+    c = Check("hinf", 2.5, 1.25, True, "a note")
+    assert c.to_dict() == {"name": "hinf", "bound": 2.5, "achieved": 1.25, "ok": True, "note": "a note"}
+    c = Check("bmax", None, float("inf"), False)
+    assert c.to_dict() == {"name": "bmax", "bound": None, "achieved": None, "ok": False, "note": ""}
+    assert Check("x", float("nan"), float("nan"), True).to_dict()["bound"] is None
+
+
+def _result(K: Any, ctrl: Controller, extra: dict[str, Any]) -> SynthesisResult:
+    return SynthesisResult(
+        method="hinf", structure="output_feedback" if K is None else "state_feedback", controller=ctrl, K=K,
+        u_names=("u1",), y_names=("y1", "y2"), optimum=1.5, bound=float("inf"), achieved=1.25, verified=False,
+        reason="r: why", solver="scs", solver_status="optimal_x",
+        checks=(Check("stability", None, -0.5, True), Check("hinf", 1.6, 1.25, False, "n")),
+        closed_loop_poles=np.array([-1.0 + 2.0j, -3.0 + 0.0j]),
+        metrics={"hinf": 1.25, "b_max": float("inf"), "b_max_note": "no stability limit", "k": 3},
+        constraints=Constraints(min_damping=0.2), scaling="balanced",
+        timings_s={"lmi": 0.5, "total": 1.0}, extra=extra,
+    )
+
+
+def test_synthesis_result_dicts() -> None:
+    K = np.array([[1.0, -2.0]])
+    r = _result(K, Controller.static(K), {"lqr": {"a": 1}, "bmax": {"b": 2}, "other": 3})
+    assert r.controller_dict() == {"K": [[1.0, -2.0]], "inputs": ["y1", "y2"], "outputs": ["u1"]}
+    t = r.to_dict()
+    assert t == {
+        "method": "hinf", "structure": "state_feedback",
+        "controller": {"K": [[1.0, -2.0]], "inputs": ["y1", "y2"], "outputs": ["u1"]},
+        "optimum": 1.5, "bound": None, "achieved": 1.25, "verified": False, "reason": "r: why",
+        "solver": "scs", "solver_status": "optimal_x",
+        "checks": [{"name": "stability", "bound": None, "achieved": -0.5, "ok": True, "note": ""},
+                   {"name": "hinf", "bound": 1.6, "achieved": 1.25, "ok": False, "note": "n"}],
+        "closed_loop_poles": [[-1.0, 2.0], [-3.0, 0.0]],
+        "metrics": {"hinf": 1.25, "b_max": None, "b_max_note": "no stability limit", "k": 3},
+        "constraints": Constraints(min_damping=0.2).to_dict(), "scaling": "balanced",
+        "timings_s": {"lmi": 0.5, "total": 1.0}, "lqr": {"a": 1}, "bmax": {"b": 2},
+    }
+    ctrl = Controller(np.array([[-1.0]]), np.array([[1.0, 2.0]]), np.array([[3.0]]), np.array([[4.0, 5.0]]))
+    r = _result(None, ctrl, {})
+    want = {"A": [[-1.0]], "B": [[1.0, 2.0]], "C": [[3.0]], "D": [[4.0, 5.0]], "inputs": ["y1", "y2"], "outputs": ["u1"]}
+    assert r.controller_dict() == want
+    t = r.to_dict()
+    assert t["controller"] == want and "lqr" not in t and "bmax" not in t and t["structure"] == "output_feedback"
+    assert r.timings_s is not t["timings_s"]
+
+
+def test_sym_is_the_symmetric_part() -> None:
+    M = np.array([[1.0, 2.0], [4.0, 3.0]])
+    assert np.array_equal(d._sym(M), np.array([[1.0, 3.0], [3.0, 3.0]]))
