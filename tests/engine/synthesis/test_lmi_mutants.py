@@ -383,3 +383,236 @@ def test_solve_tolerance_reaches_the_solver() -> None:
     prob2 = cp.Problem(cp.Minimize(cp.trace(C @ X)), [X >> np.eye(2)])
     lmi.solve(prob2, "scs", "sdp", tol=1e-9)
     np.testing.assert_allclose(prob2.value, 5.0, rtol=1e-7)
+
+
+# --- the documented variables, the change of variables with feedthrough, the strictness margins,
+# the gain bound at its boundary, the H2 feedthrough's refusal threshold ---
+
+
+def test_variables_carry_the_documented_names_and_x_y_are_symmetric_by_construction() -> None:
+    # the module docstring names the decision variables; cvxpy prints them by these names
+    # (str(problem) when a failed design is debugged), and X, Y are declared symmetric: the
+    # Lyapunov matrix is symmetric by construction, not by the solver's choice
+    p = plant_from_arrays(-np.eye(2), np.ones((2, 1)), np.ones((2, 2)), np.ones((1, 2)), np.ones((3, 2)))
+    s = lmi.StateFeedbackVars(p)
+    assert (s.X.name(), s.Y.name()) == ("X", "Y")
+    assert s.X.shape == (2, 2) and s.Y.shape == (2, 2)
+    assert s.X.attributes["symmetric"] and not s.Y.attributes["symmetric"]
+    assert s.X.is_symmetric() and not s.Y.is_symmetric()
+    o = lmi.OutputFeedbackVars(p)
+    names = [v.name() for v in (o.X, o.Y, o.Ah, o.Bh, o.Ch, o.Dh)]
+    assert names == ["X", "Y", "Ahat", "Bhat", "Chat", "Dhat"]
+    assert [v.shape for v in (o.X, o.Y, o.Ah, o.Bh, o.Ch, o.Dh)] == [(2, 2), (2, 2), (2, 2), (2, 3), (2, 2), (2, 3)]
+    assert o.X.is_symmetric() and o.Y.is_symmetric()
+    assert o.X.attributes["symmetric"] and o.Y.attributes["symmetric"]
+    assert not any(v.is_symmetric() for v in (o.Ah, o.Bh, o.Ch, o.Dh))
+    assert "X" in str(cp.Problem(cp.Minimize(cp.trace(o.X) + cp.sum(o.Ah)))) and "Ahat" in str(
+        cp.Problem(cp.Minimize(cp.sum(o.Ah))))
+    # with a fixed feedthrough Dhat is that constant, not a variable
+    F = np.array([[0.5, -1.0, 2.0], [0.0, 3.0, 1.0]])
+    f = lmi.OutputFeedbackVars(p, fixed_D=F)
+    assert isinstance(f.Dh, cp.Constant) and not f.Dh.variables()
+    np.testing.assert_array_equal(f.Dh.value, F)
+    assert [v.name() for v in (f.X, f.Y, f.Ah, f.Bh, f.Ch)] == ["X", "Y", "Ahat", "Bhat", "Chat"]
+
+
+def _feedthrough_plant(rng: np.random.Generator, n: int = 2, nw: int = 2, nu: int = 2, nz: int = 3, ny: int = 2) -> Any:
+    """A plant with every feedthrough D11, D12, D21 non-zero (D22 = 0)."""
+    def r(*shape: int) -> np.ndarray:
+        return rng.normal(size=shape)
+    return plant_from_arrays(r(n, n), r(n, nw), r(n, nu), r(nz, n), r(ny, n), D11=r(nz, nw), D12=r(nz, nu),
+                             D21=r(ny, nw))
+
+
+def _freq(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, s: complex) -> np.ndarray:
+    return C @ np.linalg.solve(s * np.eye(A.shape[0]) - A, B) + D
+
+
+def test_state_feedback_channel_with_dzu_is_the_closed_loop_times_x() -> None:
+    # u = K x, K = Y X^-1: the closed loop (A + B2 K, B1, C1 + D12 K, D11) in the variables
+    # AX = (A + B2 K) X, CX = (C1 + D12 K) X
+    rng = np.random.default_rng(3)
+    p = _feedthrough_plant(rng)
+    v = lmi.StateFeedbackVars(p)
+    X = np.array([[2.0, 0.3], [0.3, 1.5]])
+    Y = rng.normal(size=(2, 2))
+    v.X.value, v.Y.value = X, Y
+    K = Y @ np.linalg.inv(X)
+    a = v.channel(p.main_channel())
+    np.testing.assert_allclose(v.AX().value, (p.A + p.B2 @ K) @ X, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a.CX.value, (p.C1 + p.D12 @ K) @ X, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(a.B, p.B1)
+    np.testing.assert_array_equal(a.D, p.D11)
+
+
+def _set_of_values(v: lmi.OutputFeedbackVars, rng: np.random.Generator, with_dh: bool = True) -> None:
+    n = v.p.n
+    Q = rng.normal(size=(n, n))
+    v.X.value = Q @ Q.T + n * np.eye(n)
+    R = rng.normal(size=(n, n))
+    v.Y.value = R @ R.T + 0.5 * np.eye(n)
+    v.Ah.value = rng.normal(size=v.Ah.shape)
+    v.Bh.value = rng.normal(size=v.Bh.shape)
+    v.Ch.value = rng.normal(size=v.Ch.shape)
+    if with_dh:
+        v.Dh.value = rng.normal(size=v.Dh.shape)
+
+
+def _of_check(p: Any, v: lmi.OutputFeedbackVars) -> None:
+    """The closed loop of the reconstructed controller, formed by the LFT formulas, against the
+    change of variables: with P the closed-loop Lyapunov matrix and Pi1 = [[X, I], [M^T, 0]],
+    Pi1^T P Pi1 = Lyap, Pi1^T P A_cl Pi1 = AX, Pi1^T P B_cl = B, C_cl Pi1 = CX (SGC97 eqs. (29)-(31));
+    so A_cl = Pi1 (Lyap^-1 AX) Pi1^-1, and the transfer function is that of
+    (Lyap^-1 AX, Lyap^-1 B, CX, D), whatever the factorisation M N^T = I - X Y."""
+    Ak, Bk, Ck, Dk = v.controller()
+    np.testing.assert_array_equal(Dk, v.Dh.value)
+    cl = _closed_loop(p, Ak, Bk, Ck, Dk)
+    L = v.lyap().value
+    AX = v.AX().value
+    a = v.channel(p.main_channel())
+    Bv, CXv = a.B.value, a.CX.value
+    Dv = a.D.value if isinstance(a.D, cp.Expression) else a.D
+    LA, LB = np.linalg.solve(L, AX), np.linalg.solve(L, Bv)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(cl.A)), np.sort_complex(np.linalg.eigvals(LA)),
+                               rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(cl.D, Dv, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Dv, p.D11 + p.D12 @ v.Dh.value @ p.D21, rtol=1e-12, atol=1e-12)
+    for s in (0.3j, 1.0 + 2.0j, -0.7 + 0.1j, 5.0j):
+        np.testing.assert_allclose(_freq(cl.A, cl.B, cl.C, cl.D, s), _freq(LA, LB, CXv, Dv, s),
+                                   rtol=1e-8, atol=1e-8)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_output_feedback_change_of_variables_with_free_dk_is_the_reconstructed_closed_loop(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    p = _feedthrough_plant(rng)
+    v = lmi.OutputFeedbackVars(p)
+    _set_of_values(v, rng)
+    _of_check(p, v)
+
+
+def test_output_feedback_change_of_variables_with_fixed_dk() -> None:
+    rng = np.random.default_rng(7)
+    p = _feedthrough_plant(rng, n=3, nw=2, nu=1, nz=2, ny=2)
+    v = lmi.OutputFeedbackVars(p, fixed_D=np.array([[0.7, -1.2]]))
+    _set_of_values(v, rng, with_dh=False)
+    _of_check(p, v)
+
+
+def _viol(con: Any) -> float:
+    return float(con.violation())
+
+
+def test_positive_real_margin_is_subtracted() -> None:
+    # sym(M) << -margin I: the violation is lambda_max(sym M) + margin, M built by hand
+    p = plant_from_arrays([[-2.0]], [[1.0]], [[0.5]], [[-1.0]], [[1.0]], D11=[[0.3]], D12=[[0.4]], cutting=(0, 0))
+    v = lmi.StateFeedbackVars(p)
+    v.X.value, v.Y.value = np.array([[0.25]]), np.array([[0.1]])
+    x, y, eta = 0.25, 0.1, 0.2
+    ax = -2.0 * x + 0.5 * y
+    cx = -1.0 * x + 0.4 * y
+    M = np.array([[2 * ax, 1.0 - cx], [1.0 - cx, -(2 * 0.3 + eta)]])
+    lam = np.linalg.eigvalsh(M).max()
+    for margin in (1.0, 2.5):
+        assert lam + margin > 0.1
+        np.testing.assert_allclose(_viol(lmi.positive_real(v, p.cutting, eta, margin)), lam + margin, rtol=1e-9)
+
+
+def test_region_margins_are_subtracted() -> None:
+    A = np.array([[-1.0, 3.0], [-0.5, -2.0]])
+    B2 = np.array([[1.0], [0.5]])
+    p = plant_from_arrays(A, np.ones((2, 1)), B2, np.ones((1, 2)), np.eye(2))
+    v = lmi.StateFeedbackVars(p)
+    X = np.array([[1.0, 0.2], [0.2, 0.5]])
+    Y = np.array([[0.3, -0.4]])
+    v.X.value, v.Y.value = X, Y
+    M = A @ X + B2 @ Y
+    w0, zeta, rate, wn = 2.0, 0.4, 0.6, 3.0
+    a, r = rate / w0, wn / w0
+    th = math.acos(zeta)
+    want = {
+        "min_decay_rate": M + M.T + 2 * a * X,
+        "max_natural_frequency_rad_s": np.block([[-r * X, M], [M.T, -r * X]]),
+        "min_damping": np.block([[math.sin(th) * (M + M.T), math.cos(th) * (M - M.T)],
+                                 [math.cos(th) * (M.T - M), math.sin(th) * (M + M.T)]]),
+    }
+    margin = 3.0
+    cons = lmi.regions(v, w0, zeta, rate, wn, margin)
+    assert set(cons) == set(want)
+    for name, W in want.items():
+        lam = np.linalg.eigvalsh((W + W.T) / 2).max()
+        assert lam + margin > 0.1
+        np.testing.assert_allclose(_viol(cons[name]), lam + margin, rtol=1e-9, err_msg=name)
+
+
+@pytest.mark.parametrize("nu", [1, 2])
+def test_gain_bound_is_the_norm_of_k_at_its_boundary(nu: int) -> None:
+    # with X = mu (T^T T)^-1 (the second LMI active) the first LMI's Schur complement is
+    # mu (kappa^2 I - K K^T), K = Su Y X^-1 T^-1: it holds exactly when ||K||_2 <= kappa
+    rng = np.random.default_rng(11 + nu)
+    n = 2
+    p = plant_from_arrays(np.eye(n), np.ones((n, 1)), np.ones((n, nu)), np.ones((1, n)), np.eye(n))
+    T = np.array([[2.0, 0.5], [0.0, 0.8]])
+    Su = np.diag([1.5, 0.7][:nu])
+    kappa, mu_val = 1.7, 0.6
+    X = mu_val * np.linalg.inv(T.T @ T)
+    K0 = rng.normal(size=(nu, n))
+    K0 /= np.linalg.norm(K0, 2)
+    for factor, inside in ((0.99, True), (1.01, False)):
+        K = factor * kappa * K0
+        Y = np.linalg.solve(Su, K @ T @ X)
+        v = lmi.StateFeedbackVars(p)
+        v.X.value, v.Y.value = X, Y
+        mu = cp.Variable(name="mu")
+        mu.value = mu_val
+        c1, c2, c3 = lmi.gain_bound(v, kappa, Su, T, mu)
+        np.testing.assert_allclose(Su @ v.gain() @ np.linalg.inv(T), K, rtol=1e-9, atol=1e-12)
+        assert c2.violation() < 1e-12 and c3.violation() == 0.0
+        assert (c1.violation() < 1e-12) == inside
+        if not inside:
+            # the block's smallest eigenvalue, by hand
+            W = np.block([[mu_val * kappa**2 * np.eye(nu), Su @ Y], [Y.T @ Su, X]])
+            np.testing.assert_allclose(c1.violation(), -np.linalg.eigvalsh((W + W.T) / 2).min(), rtol=1e-9)
+    # the second LMI: X below mu (T^T T)^-1 is refused by exactly the eigenvalue of the difference
+    v = lmi.StateFeedbackVars(p)
+    v.X.value, v.Y.value = 0.9 * X, np.zeros((nu, n))
+    mu = cp.Variable(name="mu")
+    mu.value = mu_val
+    c1, c2, c3 = lmi.gain_bound(v, kappa, Su, T, mu)
+    np.testing.assert_allclose(c2.violation(), 0.1 * np.linalg.eigvalsh(X).max(), rtol=1e-9)
+    # mu >= 0: a negative mu is refused by its size, a positive one is not
+    mu.value = -0.25
+    assert c3.violation() == pytest.approx(0.25)
+    mu.value = 0.5
+    assert c3.violation() == 0.0
+
+
+def test_h2_feedthrough_without_zero_entries_and_the_refusal_threshold() -> None:
+    # every entry non-zero (and all ones): D11 + D12 Dh D21 = 0 with Dh = -D12^+ D11 D21^+
+    for d11, d12, d21 in (([[3.0]], [[1.0]], [[2.0]]), ([[1.0]], [[2.0]], [[1.0]]),
+                          ([[1.0, 1.0], [1.0, 1.0]], [[2.0], [2.0]], [[1.0, 1.0]])):
+        nz, nw = np.shape(d11)
+        p = plant_from_arrays([[-1.0]], np.ones((1, nw)), [[1.0]], np.ones((nz, 1)), [[1.0]], D11=d11, D12=d12,
+                              D21=d21)
+        Dh = lmi.h2_feedthrough(p)
+        want = -np.linalg.lstsq(np.asarray(d12), np.asarray(d11), rcond=None)[0]
+        want = np.linalg.lstsq(np.asarray(d21).T, want.T, rcond=None)[0].T
+        np.testing.assert_allclose(Dh, want, rtol=1e-12)
+        assert np.any(Dh != 0)
+        np.testing.assert_allclose(p.D11 + p.D12 @ Dh @ p.D21, 0.0, atol=1e-12)
+
+    # D11 = [[e], [big]], D12 = [[0], [1]], D21 = [[1]]: the best Dh leaves the residual e exactly;
+    # the refusal threshold is 1e-9 max(1, ||D11||)
+    def refused(e: float, big: float) -> bool:
+        p = plant_from_arrays([[-1.0]], [[1.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], D11=[[e], [big]],
+                              D12=[[0.0], [1.0]], D21=[[1.0]])
+        try:
+            Dh = lmi.h2_feedthrough(p)
+        except InvalidParameterError:
+            return True
+        np.testing.assert_allclose(Dh, [[-big]], rtol=1e-12)
+        return False
+
+    assert not refused(0.9e-9, 1.0) and refused(1.2e-9, 1.0)     # ||D11|| ~ 1: 1e-9
+    assert not refused(0.9e-9, 0.5) and refused(1.2e-9, 0.5)     # ||D11|| < 1: still 1e-9
+    assert not refused(0.9e-5, 1e4) and refused(1.2e-5, 1e4)     # ||D11|| = 1e4: 1e-5
