@@ -539,3 +539,126 @@ def test_pole_list_damping_of_a_slow_pole() -> None:
     p = D.pole_list(np.array([math.exp(-0.05) + 0j]), 0.1)[0]
     np.testing.assert_allclose(p["omega_n_rad_s"], 0.5, rtol=1e-12)
     np.testing.assert_allclose(p["zeta"], 1.0, rtol=1e-12)
+
+
+# --------------------------------------------------------------------------- feedthrough and the report's cases
+
+MODE_A = np.array([[0.0, 1.0], [-1e4, -4.0]])   # x'' + 4 x' + 1e4 x = u + w; v = x', y_t = x
+MODE_B = np.array([[0.0, 0.0], [1.0, 1.0]])
+MODE_C = np.array([[0.0, 1.0], [1.0, 0.0]])
+#: [[Dyu, Dyw], [Dcu, Dcw]]: every feedthrough of the loop non-zero
+MODE_D = np.array([[0.1, 0.3], [1e-6, -2e-5]])
+#: a dynamic controller with feedthrough: k(s) = -600 / (s + 200) - 2
+K_A, K_B, K_C, K_D = np.array([[-200.0]]), np.array([[1.0]]), np.array([[-600.0]]), np.array([[-2.0]])
+
+
+def _mode(d: np.ndarray | None = None, w_name: str = "w") -> StateSpace:
+    return StateSpace.from_arrays(MODE_A, MODE_B, MODE_C, d, ["u", w_name], ["v", "y_t"], {"length": "mm"})
+
+
+def _lft_response(w: np.ndarray, d: np.ndarray, k: tuple[np.ndarray, ...]) -> np.ndarray:
+    """The continuous closed-loop cutting channel formed by hand from the transfer functions.
+
+    P(s) = C (sI - A)^-1 B + D of the plant, k(s) of the controller; u = k y and
+    y = P_yu u + P_yw w give y_t = (P_cw + P_cu k P_yw / (1 - k P_yu)) w.
+    """
+    s = 1j * np.asarray(w, dtype=float)
+    res = np.linalg.solve(s[:, None, None] * np.eye(2) - MODE_A, np.broadcast_to(MODE_B, (s.size, 2, 2)))
+    P = np.einsum("ij,fjk->fik", MODE_C, res) + d
+    kd = float(k[3][0, 0])
+    kk = k[2][0, 0] * k[1][0, 0] / (s - k[0][0, 0]) + kd if k[0].size else np.full(s.size, kd, dtype=complex)
+    return P[:, 1, 1] + P[:, 1, 0] * kk * P[:, 0, 1] / (1.0 - kk * P[:, 0, 0])
+
+
+def _dense_min_re(d: np.ndarray, k: tuple[np.ndarray, ...]) -> float:
+    w = np.linspace(1.0, 2000.0, 40001)
+    re = _lft_response(w, d, k).real
+    j = int(np.argmin(re))
+    fine = np.linspace(w[max(j - 1, 0)], w[min(j + 1, w.size - 1)], 20001)
+    return float(_lft_response(fine, d, k).real.min())
+
+
+def test_continuous_b_max_with_every_feedthrough() -> None:
+    k = (K_A, K_B, K_C, K_D)
+    bc = D.continuous_b_max(_mode(MODE_D), *k, ["v"], ["u"])
+    assert bc is not None
+    np.testing.assert_allclose(bc, -1.0 / (2.0 * _dense_min_re(MODE_D, k)), rtol=1e-8)
+    # each feedthrough alone changes the limit, and the construction follows it
+    for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        d = MODE_D.copy()
+        d[i, j] = 0.0
+        want = -1.0 / (2.0 * _dense_min_re(d, k))
+        assert abs(want / bc - 1.0) > 1e-5
+        np.testing.assert_allclose(D.continuous_b_max(_mode(d), *k, ["v"], ["u"]), want, rtol=1e-8)
+    # a static gain with feedthrough: u = -5 v
+    st = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-5.0]]))
+    np.testing.assert_allclose(D.continuous_b_max(_mode(MODE_D), *st, ["v"], ["u"]),
+                               -1.0 / (2.0 * _dense_min_re(MODE_D, st)), rtol=1e-8)
+
+
+def test_report_default_method_is_tustin() -> None:
+    rep, dc = D.discretization_report({"A": [[A_]], "B": [[B_]], "C": [[C_]], "D": [[D_]]}, 0.01)
+    assert rep["method"] == "tustin" and dc.method == "tustin"
+    q = 1.0 / (1.0 - A_ * 0.01 / 2.0)
+    np.testing.assert_allclose(dc.A, [[q * (1.0 + A_ * 0.01 / 2.0)]], rtol=1e-14)
+    np.testing.assert_allclose(dc.D, [[D_ + C_ * q * B_ * 0.01 / 2.0]], rtol=1e-14)
+
+
+CLOSED_KEYS = {"delay_samples", "stable", "spectral_radius", "poles", "output", "input", "b_max", "b_max_unit",
+               "chatter_frequency_rad_s", "nyquist_rad_s", "b_max_continuous", "b_max_relative_change", "note"}
+
+
+def test_report_unstable_loop_has_every_key() -> None:
+    rep, _ = D.discretization_report({"K": [[-300.0]], "inputs": ["v"], "outputs": ["u"]}, 1e-2, "zoh",
+                                     model=_mode())
+    cl = rep["closed_loop"]
+    assert cl["stable"] is False
+    assert set(cl) == CLOSED_KEYS
+    assert cl["chatter_frequency_rad_s"] is None and cl["b_max"] is None
+
+
+def test_report_dynamic_controller_with_feedthrough_and_a_named_cutting_input() -> None:
+    # the continuous b_max of a dynamic controller, the cutting force named "f"
+    ctrl = {"A": K_A.tolist(), "B": K_B.tolist(), "C": K_C.tolist(), "D": K_D.tolist(), "inputs": ["v"],
+            "outputs": ["u"]}
+    rep, _ = D.discretization_report(ctrl, 1e-4, "tustin", model=_mode(MODE_D, "f"), cutting_input="f")
+    cl = rep["closed_loop"]
+    assert cl["input"] == "f" and cl["stable"] is True and set(cl) == CLOSED_KEYS
+    np.testing.assert_allclose(cl["b_max_continuous"], -1.0 / (2.0 * _dense_min_re(MODE_D, (K_A, K_B, K_C, K_D))),
+                               rtol=1e-8)
+    # sampled fast, the sampled limit is close to it (error of order T)
+    assert abs(cl["b_max"] / cl["b_max_continuous"] - 1.0) < 0.05
+    np.testing.assert_allclose(cl["b_max_relative_change"], cl["b_max"] / cl["b_max_continuous"] - 1.0, rtol=1e-12)
+
+
+def test_report_without_delay() -> None:
+    # x' = -P x + u + 2 w, u = K y at once: the single pole phi + gam K (the zero-order hold in closed form)
+    T, K = 0.01, -20.0
+    rep, _ = D.discretization_report({"K": [[K]], "inputs": ["y"], "outputs": ["u"]}, T, "zoh", model=_plant(),
+                                     delay_samples=0)
+    cl = rep["closed_loop"]
+    phi = math.exp(-P_ * T)
+    z = phi + (1.0 - phi) / P_ * K
+    assert cl["delay_samples"] == 0 and len(cl["poles"]) == 1
+    np.testing.assert_allclose(cl["poles"][0]["real"], z, rtol=1e-13)
+    np.testing.assert_allclose(cl["spectral_radius"], abs(z), rtol=1e-13)
+
+
+def test_report_note_when_only_the_continuous_loop_fails() -> None:
+    # u = +8 v: the continuous loop has damping 4 - 8 < 0 (poles 2 +- j 99.98, unstable); sampled at T = 0.02 the
+    # hold and the delay turn the feedback's phase round and the sampled loop is stable with a limit
+    lam = np.roots([1.0, 4.0 - 8.0, 1e4])
+    assert np.all(lam.real > 0)
+    rep, _ = D.discretization_report({"K": [[8.0]], "inputs": ["v"], "outputs": ["u"]}, 0.02, "zoh", model=_mode())
+    cl = rep["closed_loop"]
+    assert cl["stable"] is True and cl["b_max"] is not None and cl["b_max"] > 0
+    assert cl["b_max_continuous"] is None and cl["b_max_relative_change"] is None
+    assert cl["note"].startswith("continuous loop: ") and "; " not in cl["note"][:20]
+
+
+@pytest.mark.parametrize("method", ["zoh", "tustin"])
+def test_report_integrator_is_not_stable(method: str) -> None:
+    # k(s) = 1/s: the pole s = 0 maps to z = 1 exactly (e^0; (1 + 0)/(1 - 0)): not asymptotically stable
+    rep, dc = D.discretization_report({"A": [[0.0]], "B": [[1.0]], "C": [[1.0]], "D": [[0.0]]}, 0.01, method)
+    assert dc.A[0, 0] == 1.0
+    assert rep["controller_stable"] is False
