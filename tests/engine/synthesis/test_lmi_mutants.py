@@ -11,6 +11,7 @@ state and output feedback optima against the Riccati-based syntheses of SLICOT
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import control
@@ -616,3 +617,63 @@ def test_h2_feedthrough_without_zero_entries_and_the_refusal_threshold() -> None
     assert not refused(0.9e-9, 1.0) and refused(1.2e-9, 1.0)     # ||D11|| ~ 1: 1e-9
     assert not refused(0.9e-9, 0.5) and refused(1.2e-9, 0.5)     # ||D11|| < 1: still 1e-9
     assert not refused(0.9e-5, 1e4) and refused(1.2e-5, 1e4)     # ||D11|| = 1e4: 1e-5
+
+
+def _diag_of_vars(x: list[float], y: list[float]) -> lmi.OutputFeedbackVars:
+    n = len(x)
+    p = plant_from_arrays(-np.eye(n), np.ones((n, 1)), np.ones((n, 1)), np.ones((1, n)), np.ones((1, n)))
+    v = lmi.OutputFeedbackVars(p)
+    v.X.value, v.Y.value = np.diag(x), np.diag(y)
+    v.Ah.value, v.Bh.value, v.Ch.value, v.Dh.value = -np.eye(n), np.ones((n, 1)), np.ones((1, n)), np.zeros((1, 1))
+    return v
+
+
+def test_controller_refusal_is_relative_to_the_largest_singular_value_of_i_minus_xy() -> None:
+    # I - X Y = diag(1 - x_i y_i): singular values chosen exactly; refused when
+    # s_min <= 1e-12 max(1, s_max)
+    msg = ("controller reconstruction failed: I - X Y is singular (the certificate is at the boundary of "
+           "feasibility)")
+    # s = (1e4, 1e-9): 1e-9 <= 1e-8 is refused
+    v = _diag_of_vars([2.0, 101.0], [(1.0 - 1e-9) / 2.0, 10001.0 / 101.0])
+    s = np.linalg.svd(np.eye(2) - v.X.value @ v.Y.value, compute_uv=False)
+    assert s.max() == pytest.approx(1e4, rel=1e-12) and s.min() == pytest.approx(1e-9, rel=1e-6)
+    with pytest.raises(NotConvergedError) as exc:
+        v.controller()
+    assert exc.value.field == "controller" and exc.value.detail == msg
+    # s = (1e4, 2e-8): not refused, the controller is finite
+    v = _diag_of_vars([2.0, 101.0], [(1.0 - 2e-8) / 2.0, 10001.0 / 101.0])
+    assert all(np.all(np.isfinite(m)) for m in v.controller())
+    # s = (0.5, 1.5e-12): the scale is 1 (not s_max), 1.5e-12 > 1e-12 is not refused ...
+    v = _diag_of_vars([2.0, 1.0], [(1.0 - 1.5e-12) / 2.0, 0.5])
+    s = np.linalg.svd(np.eye(2) - v.X.value @ v.Y.value, compute_uv=False)
+    assert s.max() == pytest.approx(0.5) and 1.2e-12 < s.min() < 1.8e-12
+    assert all(np.all(np.isfinite(m)) for m in v.controller())
+    # ... and 0.8e-12 is
+    v = _diag_of_vars([2.0, 1.0], [(1.0 - 0.8e-12) / 2.0, 0.5])
+    with pytest.raises(NotConvergedError):
+        v.controller()
+
+
+def test_refusal_messages_in_full() -> None:
+    # the texts the service returns to the user
+    p = _first_order(-1.0, 1.0, 1.0, d11=0.5)
+    with pytest.raises(InvalidParameterError) as exc:
+        lmi.h2(lmi.StateFeedbackVars(p), p.main_channel(), cp.Variable((1, 1), symmetric=True), 1e-9)
+    assert exc.value.detail == ("H2 needs zero closed-loop feedthrough from w to z (D11 = 0 under state feedback, "
+                                "D11 + D12 Dk D21 = 0 solvable under output feedback)")
+    r = plant_from_arrays([[-1.0]], [[1.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], D11=[[1.0], [0.0]],
+                          D12=[[0.0], [1.0]], D21=[[1.0]])
+    with pytest.raises(InvalidParameterError) as exc:
+        lmi.h2_feedthrough(r)
+    assert exc.value.detail == "H2 is infinite for every controller: D11 + D12 Dk D21 = 0 has no solution"
+
+
+def test_positive_real_lmi_is_built_without_warnings() -> None:
+    # the 1 x 1 corner is reshaped with an explicit order: cvxpy warns (FutureWarning) when the
+    # order is left to its default, whose value is announced to change
+    p = plant_from_arrays([[-2.0]], [[1.0]], [[1.0]], [[-1.0]], [[1.0]], cutting=(0, 0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for v in (lmi.StateFeedbackVars(p), lmi.OutputFeedbackVars(p)):
+            con = lmi.positive_real(v, p.cutting, cp.Variable(), 1e-9)
+            assert con.shape == (v.size + 1, v.size + 1)

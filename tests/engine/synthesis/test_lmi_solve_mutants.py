@@ -148,3 +148,16 @@ def test_a_real_problem_solves_optimal_with_both_solvers() -> None:
         assert lmi.solve(prob, solver, "sdp") == "optimal"
         np.testing.assert_allclose(X.value, np.eye(2), atol=1e-4)
         np.testing.assert_allclose(prob.value, 5.0, rtol=1e-6)
+
+
+def test_loosening_stops_below_a_loosest_that_is_not_a_power_of_ten() -> None:
+    # tol 1e-8, loosest 5e-7: the gap goes 1e-8, 1e-7 and not to 1e-6 (> loosest)
+    prob = FakeProblem(["optimal_inaccurate"])
+    with pytest.raises(NotConvergedError):
+        lmi.solve(prob, "clarabel", "design", loosest=5e-7)  # type: ignore[arg-type]
+    assert [c["tol_gap_abs"] for c in prob.calls] == pytest.approx([1e-8, 1e-7], rel=1e-9)
+    # loosest 1e-6 given as 0.99999 of it (rounding below): still reached, within the 1e-4 slack
+    prob = FakeProblem(["optimal_inaccurate"])
+    with pytest.raises(NotConvergedError):
+        lmi.solve(prob, "clarabel", "design", loosest=1e-6 * (1 - 1e-5))  # type: ignore[arg-type]
+    assert len(prob.calls) == 3
