@@ -231,3 +231,159 @@ def test_a_slightly_positive_channel_stays_without_limit() -> None:
     K, min_re = bmax.refine_state_gain(p, choose_scaling(p), [np.zeros((1, 2))], None, None)
     assert 0.0 <= min_re < 1.0
     assert _min_re(A0 + B @ K, B, np.array([[1.0, 0.0]]), 0.01) >= 0.0
+
+
+# --- two control inputs: the gain bound is on the spectral norm ||K||_2 -----------------------------
+# Two uncoupled modes, 100 and 300 rad/s, c = 2 each, one control force per mass (u1 on mass 1, u2 on
+# mass 2), the cutting force on both (weight 3 on the second) and z = x1 + x2. The weight equalises
+# the two resonances' -Re peaks (about beta / (2 c omega)) for equal added damping, so the best gain
+# under ||K||_2 <= kappa damps both masses fully: K = diag-like, ||K||_2 = kappa, ||K||_F = sqrt(2) kappa.
+_K1, _K2, _C0, _BETA = 1e4, 9e4, 2.0, 3.0
+_A2 = np.array([[0.0, 1.0, 0.0, 0.0], [-_K1, -_C0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -_K2, -_C0]])
+_B1 = np.array([[0.0], [1.0], [0.0], [_BETA]])
+_B2 = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+_CZ = np.array([[1.0, 0.0, 1.0, 0.0]])
+
+
+def _two_mode_b_max(a1: float, a2: float) -> float:
+    """b_max of the two-mode channel with velocity gains -a1 (mass 1) and -a2 (mass 2): modal closed form."""
+    w = np.unique(np.concatenate([np.geomspace(1.0, 1e5, 8001), np.linspace(60.0, 400.0, 20001)]))
+    g = 1.0 / (_K1 - w * w + 1j * (_C0 + a1) * w) + _BETA / (_K2 - w * w + 1j * (_C0 + a2) * w)
+    return -1.0 / (2.0 * float(np.min(g.real)))
+
+
+def test_two_inputs_gain_bound_is_the_spectral_norm() -> None:
+    p = plant_from_arrays(_A2, _B1, _B2, _CZ, np.eye(4), cutting=(0, 0))
+    kappa = 10.0
+    K0 = np.zeros((2, 4))
+    K0[0, 1] = K0[1, 3] = -kappa / 3
+    K, min_re = bmax.refine_state_gain(p, choose_scaling(p), [K0], None, kappa)
+    assert K.shape == (2, 4)
+    km = kappa * (1 - bmax.EFFORT_MARGIN)
+    # the spectral bound is kept and active ...
+    s = float(np.linalg.norm(K, 2))
+    assert s <= km * (1 + 1e-9)
+    assert s >= 0.98 * km
+    # ... and it is not the Frobenius norm: the gain uses both directions fully
+    assert float(np.linalg.norm(K, "fro")) >= 1.2 * kappa
+    Acl = _A2 + _B2 @ K
+    assert np.max(np.linalg.eigvals(Acl).real) < 0
+    true = _min_re(Acl, _B1, _CZ)
+    assert true - 1e-15 <= min_re <= true * (1 - 2e-2)
+    # brute force over the velocity gains (a1, a2) with ||diag||_2 = max(a1, a2) <= km (a lower bound of
+    # the best gain under the spectral bound); under ||K||_F <= km the same family reaches about 0.8 of it
+    grid = np.linspace(0.0, km, 21)
+    brute = max(_two_mode_b_max(a1, a2) for a1 in grid for a2 in grid)
+    frob = max(_two_mode_b_max(km * math.cos(t), km * math.sin(t)) for t in np.linspace(0.0, math.pi / 2, 46))
+    assert frob < 0.85 * brute
+    assert -1.0 / (2.0 * true) >= 0.95 * brute
+
+
+# --- a pole region that is active at the optimum ---------------------------------------------------------
+
+
+def test_an_active_pole_region_is_met_at_the_constrained_optimum() -> None:
+    # poles no further left than Re = -10 (a bandwidth-like limit on the damping): with the gain bound
+    # 2e3 alone the best gain damps heavily (Re about -40 and -300); with the region the damping gain
+    # stays at k2 >= 2 - 2 * 10 = -18 and the rest of the gain bound goes into stiffness
+    p = _plant()
+    sigma, gb = 10.0, 2e3
+
+    def region(poles: np.ndarray) -> float:
+        return float(max(0.0, -sigma - np.min(poles.real)))
+
+    K, _ = bmax.refine_state_gain(p, choose_scaling(p), [np.array([[0.0, -5.0]])], None, gb, region)
+    Acl = A0 + B @ K
+    assert np.min(np.linalg.eigvals(Acl).real) >= -sigma * (1 + 1e-9)
+    assert np.max(np.linalg.eigvals(Acl).real) < 0
+    km = gb * (1 - bmax.EFFORT_MARGIN)
+    assert np.linalg.norm(K, 2) <= km * (1 + 1e-9)
+    b = -1.0 / (2.0 * _min_re(Acl, B, np.array([[1.0, 0.0]])))
+    # brute force over (k1, k2) in the region and the gain bound (g = 1 / (k' - w^2 + j c' w), poles of
+    # s^2 + c' s + k': Re = -c' / 2 while underdamped)
+    w = np.unique(np.concatenate([np.geomspace(1e-1, 1e5, 4001), np.linspace(60.0, 200.0, 14001)]))
+    best = 0.0
+    for k2 in np.linspace(-20.0, 0.0, 41):
+        for k1 in -np.sqrt(max(km * km - k2 * k2, 0.0)) * np.linspace(0.0, 1.0, 41):
+            kp, cp_ = 1e4 - k1, 2.0 - k2
+            lam = np.roots([1.0, cp_, kp])
+            if np.min(lam.real) < -sigma:
+                continue
+            g = 1.0 / (kp - w * w + 1j * cp_ * w)
+            best = max(best, -1.0 / (2.0 * float(np.min(g.real))))
+    assert b >= 0.97 * best
+    # the region is active: the gain bound alone allows far more (heavily damped poles)
+    assert np.min(np.linalg.eigvals(Acl).real) <= -0.95 * sigma
+
+
+# --- a channel without a stability limit is never traded for one with a limit ----------------------
+
+
+def test_a_limit_free_start_is_kept_beside_gains_with_a_limit() -> None:
+    # Re g = 0.01 + Re g_x with the damping reduced to c' = 0.55 (k2 = +1.45): still positive everywhere
+    # (min Re g_x about -1 / (2 c' omega) = -0.0091, no stability limit: b_max infinite); with c' = 0.4
+    # (k2 = +1.6) there is a limit. Given both as starts, the limit-free one is the better and is kept.
+    p = _plant(d11=0.01)
+    free, limited = np.array([[0.0, 1.45]]), np.array([[0.0, 1.6]])
+    c = np.array([[1.0, 0.0]])
+    assert _min_re(A0 + B @ free, B, c, 0.01) > 0.0
+    assert _min_re(A0 + B @ limited, B, c, 0.01) < 0.0
+    for starts in ([free, limited], [limited, free]):
+        K, min_re = bmax.refine_state_gain(p, choose_scaling(p), starts, None, None)
+        assert min_re >= 0.0
+        assert _min_re(A0 + B @ K, B, c, 0.01) >= 0.0
+
+
+# --- the certificate does not depend on the units of the cutting channel ---------------------------
+
+
+@pytest.mark.parametrize(("sw", "sz"), [(1e-4, 1.0), (1.0, 1e-4), (1e-3, 1e-3)])
+def test_certificate_in_small_units(sw: float, sz: float) -> None:
+    # the cutting force and output in other units: g = sw sz g0, b_max = b_max0 / (sw sz) exactly
+    p = plant_from_arrays(A0, sw * B, B, sz * np.array([[1.0, 0.0]]), np.eye(2), cutting=(0, 0))
+    K = np.array([[-3e3, -40.0]])
+    Acl = A0 + B @ K
+    want = -1.0 / (2.0 * _min_re(Acl, sw * B, sz * np.array([[1.0, 0.0]])))
+    for S in (choose_scaling(p), identity_scaling(p)):
+        np.testing.assert_allclose(bmax.certify_fixed_gain(p, S, K, 0.0, "clarabel"), want, rtol=1e-5)
+
+
+# --- the local search: its budget and its start -------------------------------------------------------
+
+
+def _spy_minimize(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, Any]]:
+    """Replace scipy.optimize.minimize by a spy that delegates and records x0, the keywords and the calls."""
+    calls: list[dict[str, Any]] = []
+    real = scipy.optimize.minimize
+
+    def spy(fun: Any, x0: Any, **kw: Any) -> Any:
+        rec: dict[str, Any] = {"x0": np.array(x0, dtype=float), "kw": kw, "nfev": 0}
+
+        def counted(th: np.ndarray) -> float:
+            rec["nfev"] += 1
+            return float(fun(th))
+
+        calls.append(rec)
+        return real(counted, x0, **kw)
+
+    monkeypatch.setattr(scipy.optimize, "minimize", spy)
+    return calls
+
+
+@pytest.mark.parametrize("budget", [40, 90])
+def test_the_search_keeps_the_evaluation_budget(monkeypatch: pytest.MonkeyPatch, budget: int) -> None:
+    calls = _spy_minimize(monkeypatch)
+    monkeypatch.setattr(bmax, "REFINE_MAX_EVAL", budget)
+    p = _plant()
+    S = choose_scaling(p)
+    K0 = np.array([[-20.0, -1.0]])  # effort about 1 / 3 < 0.5: feasible, far from the optimum
+    bmax.refine_state_gain(p, S, [K0], 0.5, None)
+    assert len(calls) == 1
+    rec = calls[0]
+    assert rec["kw"]["method"].lower() == "nelder-mead"
+    assert rec["kw"]["options"]["maxfev"] == budget
+    # the budget is used up (the search has not converged this early) and never exceeded
+    assert budget - 3 <= rec["nfev"] <= budget
+    # the search runs on the scaled gain: theta with K = Su theta Tinv (Scaling.state_gain_back), from the start
+    np.testing.assert_allclose(S.state_gain_back(rec["x0"].reshape(1, 2)), K0, rtol=1e-12, atol=1e-12)
+
