@@ -114,13 +114,23 @@ class _Branch:
     """A continuous piece of chatter frequencies with Re mu > 0."""
 
     omega_rad_s: FloatArray
-    depth: FloatArray  # limiting depth at each omega
+    depth: FloatArray  # limiting depth at each omega (inf at an end where Re mu = 0)
     phase_rad: FloatArray  # epsilon in [0, 2 pi)
     phase_unwrapped_rad: FloatArray  # the same, continuous along omega
+    inverse_depth: FloatArray  # 1 / depth = Re mu / depth_scale, smooth where depth is not
 
 
 def _branches(omega: FloatArray, mu: npt.NDArray[np.complex128], depth_scale: float) -> list[_Branch]:
-    """Split omega into runs with Re mu > 0; depth = depth_scale / Re mu there."""
+    """Split omega into runs with Re mu > 0; depth = depth_scale / Re mu there.
+
+    Each run is extended to the zero crossings of Re mu on either side (located by linear
+    interpolation of mu between the last grid point outside and the first inside, where the
+    depth is infinite and epsilon is 0 modulo 2 pi). Without them the sliver of chatter
+    frequencies between a resonance's zero crossing and the first grid point past it is
+    lost: there epsilon sweeps fastest, and a lobe whose crossing falls in it disappears
+    from the envelope (on the seed rig at the lowest K_D the envelope read 12-22 times too
+    high at some speeds on the 41-points-per-mode grid of the K_D sweep).
+    """
     pos = mu.real > 0
     out: list[_Branch] = []
     i = 0
@@ -132,13 +142,35 @@ def _branches(omega: FloatArray, mu: npt.NDArray[np.complex128], depth_scale: fl
         j = i
         while j + 1 < n and pos[j + 1]:
             j += 1
-        if j > i:
-            sl = slice(i, j + 1)
-            eps = np.mod(np.pi + 2.0 * np.angle(mu[sl]), 2 * np.pi)
-            out.append(_Branch(omega[sl], depth_scale / mu.real[sl], eps,
-                               np.unwrap(eps, period=2 * np.pi)))
+        w_run, m_run = omega[i:j + 1], mu[i:j + 1]
+        if i > 0:
+            w_run, m_run = _with_zero_crossing(omega[i - 1], mu[i - 1], w_run, m_run, first=True)
+        if j + 1 < n:
+            w_run, m_run = _with_zero_crossing(omega[j + 1], mu[j + 1], w_run, m_run, first=False)
+        if w_run.size > 1:
+            q = m_run.real / depth_scale
+            with np.errstate(divide="ignore"):
+                depth = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), np.inf)
+            eps = np.mod(np.pi + 2.0 * np.angle(m_run), 2 * np.pi)
+            out.append(_Branch(w_run, depth, eps, np.unwrap(eps, period=2 * np.pi), q))
         i = j + 1
     return out
+
+
+def _with_zero_crossing(w_out: float, m_out: complex, w_run: FloatArray, m_run: npt.NDArray[np.complex128],
+                        first: bool) -> tuple[FloatArray, npt.NDArray[np.complex128]]:
+    """``w_run``/``m_run`` with the zero of Re mu between ``w_out`` (Re mu <= 0) and the
+    run's first (``first``) or last point prepended or appended (Re mu exactly 0 there)."""
+    k = 0 if first else -1
+    r_out, r_in = float(m_out.real), float(m_run[k].real)
+    t = r_out / (r_out - r_in)  # in [0, 1): r_out <= 0 < r_in
+    w0 = w_out + t * (float(w_run[k]) - w_out)
+    m0 = complex(0.0, m_out.imag + t * (m_run[k].imag - m_out.imag))
+    if w0 == w_run[k]:
+        return w_run, m_run
+    if first:
+        return np.concatenate([[w0], w_run]), np.concatenate([[m0], m_run])
+    return np.concatenate([w_run, [w0]]), np.concatenate([m_run, [m0]])
 
 
 def _check_speed_range(spindle_speed_rpm: tuple[float, float] | None) -> tuple[float, float] | None:
@@ -261,9 +293,10 @@ def boundary_at(speed_rpm: npt.ArrayLike, branches: list[_Branch], teeth: int) -
     frequencies meeting omega tau = 2 pi k + epsilon, tau = 60 / (N n).
 
     Crossings of (omega tau - epsilon) / 2 pi with integers are located between grid
-    points and the depth is interpolated linearly there. At low speeds one grid step can
-    cross several integers (several lobes); the depth is linear in the crossed integer
-    along the step, so the smallest of them is at the lowest or the highest one, and both
+    points and 1 / depth (proportional to Re mu, smooth also where the depth is infinite
+    at a branch's end) is interpolated linearly there. At low speeds one grid step can
+    cross several integers (several lobes); 1 / depth is linear in the crossed integer
+    along the step, so the smallest depth is at the lowest or the highest one, and both
     are taken.
     """
     n = np.atleast_1d(np.asarray(speed_rpm, dtype=np.float64))
@@ -279,13 +312,15 @@ def boundary_at(speed_rpm: npt.ArrayLike, branches: list[_Branch], teeth: int) -
         fi, si = np.nonzero(cross)
         h0, h1 = h[fi, si], h[fi + 1, si]
         f0, f1 = fl[fi, si], fl[fi + 1, si]
-        # the integers crossed are min(f0, f1) + 1 ... max(f0, f1); the interpolated depth is
-        # linear in the integer, so its minimum over them is at one of the two ends. Every
+        # the integers crossed are min(f0, f1) + 1 ... max(f0, f1); the interpolated 1 / depth
+        # is linear in the integer, so the smallest depth is at one of the two ends. Every
         # crossing is a valid lobe: omega tau > 0 > epsilon - 2 pi, so omega tau - epsilon
         # in 2 pi Z means k >= 0.
         for target in (np.maximum(f0, f1), np.minimum(f0, f1) + 1.0):
             t = np.clip((target - h0) / np.where(h1 != h0, h1 - h0, 1.0), 0.0, 1.0)
-            d = br.depth[fi] + t * (br.depth[fi + 1] - br.depth[fi])
+            q = br.inverse_depth[fi] + t * (br.inverse_depth[fi + 1] - br.inverse_depth[fi])
+            with np.errstate(divide="ignore"):
+                d = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), np.inf)
             np.minimum.at(out, si, d)
     return out
 

@@ -114,3 +114,62 @@ def test_low_speed_envelope_is_the_smallest_depth_over_all_lobes() -> None:
         best = float(np.min(-1.0 / (2.0 * g_mode(wk).real)))
         assert got == pytest.approx(best, rel=2e-4)
         assert best >= diagram.asymptote * (1 - 1e-9)
+
+
+def two_light_modes() -> tuple[StateSpace, object]:
+    """Two lightly damped modes (0.44 % at 202 rad/s, 0.15 % at 548 rad/s, as the seed rig's at
+    its lowest K_D), in modal coordinates; G(j omega) in closed form alongside."""
+    modes = [(202.0, 0.0044, 1.0 / 0.8), (548.0, 0.0015, -0.6 / 0.8)]
+    A = np.zeros((4, 4))
+    B = np.zeros((4, 1))
+    C = np.zeros((1, 4))
+    for i, (wn, z, r) in enumerate(modes):
+        A[2 * i:2 * i + 2, 2 * i:2 * i + 2] = [[0.0, 1.0], [-wn**2, -2 * z * wn]]
+        B[2 * i + 1, 0] = r
+        C[0, 2 * i] = 1.0
+
+    def g(omega: np.ndarray) -> np.ndarray:
+        s = 1j * omega
+        return sum(r / (s**2 + 2 * z * wn * s + wn**2) for wn, z, r in modes)
+
+    sys = StateSpace.from_arrays(A, B, C, inputs=["w"], outputs=["y_t"], units={"length": "m", "force": "N"})
+    return sys, g
+
+
+def brute_force_boundary(g, speeds_rpm: np.ndarray) -> np.ndarray:  # noqa: ANN001 - a closure
+    """The boundary from the definition on a dense grid (0.002 rad/s): every sign change of
+    (omega tau - epsilon) / 2 pi crossing an integer (epsilon's 2 pi wraps excluded) where
+    Re G < 0, depth -1 / (2 Re G) at the crossing."""
+    w = np.concatenate([np.arange(150.0, 260.0, 0.002), np.arange(500.0, 600.0, 0.002),
+                        np.linspace(260.0, 500.0, 20001), np.linspace(600.0, 3000.0, 40001)])
+    w.sort()
+    G = g(w)
+    neg = G.real < 0
+    depth = np.where(neg, -1.0 / (2.0 * np.where(neg, G.real, -1.0)), np.inf)
+    eps = np.mod(np.pi + 2.0 * np.angle(-G), 2 * np.pi)
+    out = np.full(speeds_rpm.size, np.inf)
+    for i, n in enumerate(speeds_rpm):
+        h = (w * 60.0 / n - eps) / (2 * np.pi)
+        fl = np.floor(h)
+        idx = np.flatnonzero((fl[1:] != fl[:-1]) & neg[1:] & neg[:-1] & (np.abs(np.diff(h)) < 0.5))
+        if idx.size:
+            out[i] = np.minimum(depth[idx], depth[idx + 1]).min()
+    return out
+
+
+def test_envelope_keeps_the_crossings_next_to_a_resonance() -> None:
+    """Between a lightly damped mode's zero crossing of Re G and the first grid point past it
+    epsilon sweeps fastest; a lobe crossing there was lost, and the envelope read up to 5 times
+    the brute-force boundary (22 times on the K_D sweep's coarser grid). The envelope must now
+    follow the definition: never more than 1 % below it and, where the boundary is not on a
+    lobe's steep flank, within 2 %."""
+    sys, g = two_light_modes()
+    d = turning_lobes(sys, spindle_speed_rpm=(200.0, 12000.0), envelope_points=120)
+    sp = np.asarray(d.envelope_speed_rpm)
+    env = np.asarray(d.envelope_b_lim)
+    exact = brute_force_boundary(g, sp)
+    assert np.all(np.isfinite(exact))
+    ratio = env / exact
+    assert ratio.min() > 0.99
+    assert ratio.max() < 1.25  # the steep flanks: a 1e-3 shift in speed changes the depth more
+    assert np.mean(np.abs(ratio - 1.0) < 0.02) > 0.9

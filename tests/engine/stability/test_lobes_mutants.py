@@ -1,8 +1,9 @@
 """Lobe-diagram behaviours found unpinned by mutation testing (issue 18, docs/testing.md).
 
 Most tests here drive :func:`lobes_from_mu` with a synthetic ``mu(omega)`` whose phase
-epsilon and limiting depth are both linear in omega. On such a branch the code's linear
-interpolation between grid points is exact, so the boundary at a speed has a closed form:
+epsilon and inverse limiting depth 1 / depth (that is Re mu / depth_scale) are both linear in
+omega. On such a branch the code's linear interpolation between grid points (of the phase and
+of 1 / depth) is exact, so the boundary at a speed has a closed form:
 the crossings of omega tau - epsilon(omega) = 2 pi k are
 omega_k = (2 pi k + e0) / (tau - e1), and the boundary is the smallest depth among them.
 Every expected number below comes from that formula or from the definitions
@@ -22,7 +23,7 @@ from app.engine.stability.lobes import MAX_LOBES, lobes_from_mu, turning_grid, t
 # the synthetic branch: omega in [100, 200] rad/s on 11 points (steps of 0.5 rad in epsilon)
 W = np.linspace(100.0, 200.0, 11)
 E1, E0 = 0.05, -4.5            # epsilon = E0 + E1 omega: 0.5 ... 5.5 rad
-D1, D0 = 0.02, -1.0            # depth = D0 + D1 omega: 1 ... 3
+Q1, Q0 = -1.0 / 150.0, 5.0 / 3.0  # 1 / depth = Q0 + Q1 omega: depth 1 ... 3
 DEPTH_SCALE = 0.5
 
 
@@ -31,7 +32,7 @@ def eps_of(w: np.ndarray) -> np.ndarray:
 
 
 def depth_of(w: np.ndarray) -> np.ndarray:
-    return D0 + D1 * w
+    return 1.0 / (Q0 + Q1 * w)
 
 
 def synthetic_mu(w: np.ndarray) -> np.ndarray:
@@ -87,7 +88,7 @@ def test_envelope_is_the_exact_crossing_depth_on_a_linear_branch(teeth: int) -> 
 
 def depth_falling(w: np.ndarray) -> np.ndarray:
     """The synthetic depth mirrored along the branch: 3 at omega = 100 down to 1 at 200."""
-    return D0 + D1 * (300.0 - w)
+    return 1.0 / (Q0 + Q1 * (300.0 - w))
 
 
 @pytest.mark.parametrize("teeth", [1, 3])
@@ -174,24 +175,16 @@ def test_zero_phase_point_gives_no_division_warning() -> None:
 
 
 def runs_asymptote(re: np.ndarray) -> float:
-    """DEPTH_SCALE / the largest Re mu over runs of at least two consecutive positive points."""
-    best = -np.inf
-    i = 0
-    while i < re.size:
-        j = i
-        while j < re.size and re[j] > 0:
-            j += 1
-        if j - i >= 2:
-            best = max(best, float(re[i:j].max()))
-        i = j + 1 if j == i else j
-    return DEPTH_SCALE / best
+    """DEPTH_SCALE / the largest Re mu: every positive sample is a chatter frequency, also an
+    isolated one (its branch runs between the zero crossings of Re mu on either side)."""
+    return DEPTH_SCALE / float(re[re > 0].max())
 
 
 @pytest.mark.parametrize("re", [
     [0.9, 0.5, 0.4, -1.0, 0.2, 0.3, -1.0],     # a run from the first grid point
     [-1.0, 0.9, 0.5, -1.0, 0.2, 0.3, -1.0],    # a run from the second grid point
     [-1.0, 0.2, 0.3, -1.0, 0.4, 0.5, 0.9],     # a run to the last grid point
-    [-1.0, 0.2, 0.3, 0.25, -1.0, 5.0, -1.0],   # an isolated positive sample is no branch
+    [-1.0, 0.2, 0.3, 0.25, -1.0, 5.0, -1.0],   # an isolated positive sample is a branch too
     [-1.0, -2.0, 0.2, 0.6, -1.0, -1.0, -1.0],  # a run from an even index after a negative pair
     [0.2, 0.25, -1.0, 0.3, 0.0, 0.6, -1.0],    # Re mu exactly 0 ends a run (no branch through it)
 ])
