@@ -15,14 +15,14 @@ import pytest
 import scipy.linalg
 import scipy.optimize
 
-from app.engine.core.errors import InvalidParameterError, NotConvergedError
+from app.engine.core.errors import InfeasibleError, InvalidParameterError, NotConvergedError
 from app.engine.stability.bmax import force_per_length_unit
 from app.engine.synthesis import design as d
 from app.engine.synthesis import plant_from_arrays
 from app.engine.synthesis.design import Check, Constraints, SynthesisResult, synthesize
 from app.engine.synthesis.verify import Controller
 
-W = np.logspace(-3, 3, 40001)
+W = np.concatenate([[0.0], np.logspace(-3, 3, 20001)])
 
 
 # --------------------------------------------------------------------------- helpers (independent)
@@ -350,3 +350,325 @@ def test_synthesis_result_dicts() -> None:
 def test_sym_is_the_symmetric_part() -> None:
     M = np.array([[1.0, 2.0], [4.0, 3.0]])
     assert np.array_equal(d._sym(M), np.array([[1.0, 3.0], [3.0, 3.0]]))
+
+
+# --------------------------------------------------------------------------- synthesize: closed forms
+
+def _scalar(a: float = -1.0, b1: float = 2.0, b2: float = 1.0, c: float = 1.0, r: float = 0.5) -> Any:
+    """x' = a x + b1 w + b2 u, z = [c x; r u], the state measured."""
+    return plant_from_arrays([[a]], [[b1]], [[b2]], [[c], [0.0]], [[1.0]], None, [[0.0], [r]], None)
+
+
+def _gamma_of_pole(m: float, a: float = -1.0, b1: float = 2.0, b2: float = 1.0, c: float = 1.0, r: float = 0.5) -> float:
+    """||T_zw||_inf of u = k x with the closed-loop pole at -m (k = -(a + m) / b2): the
+    first-order loop peaks at DC, |b1| sqrt(c^2 + r^2 k^2) / m."""
+    k = -(a + m) / b2
+    return abs(b1) * float(np.sqrt(c**2 + r**2 * k**2)) / m
+
+
+#: The optimum over m of the scalar plant: m* = (c^2 + e^2 a^2) / (-e^2 a), e = r / b2.
+M_STAR = (1.0 + 0.25) / 0.25
+GAMMA_STAR = _gamma_of_pole(M_STAR)  # = 2 sqrt(0.2)
+
+
+def _loop(p: Any, ctrl: Controller, w_cols: Any = None, z_rows: Any = None, u_out: bool = False) -> tuple[Any, ...]:
+    """The closed loop of the plant and a controller, D22 included, by hand:
+    u = M (Ck xk + Dk C2 x + Dk D21 w), M = (I - Dk D22)^-1."""
+    B1, D11, D21 = p.B1, p.D11, p.D21
+    C1, D12 = p.C1, p.D12
+    if w_cols is not None:
+        B1, D11, D21 = B1[:, w_cols], D11[:, w_cols], D21[:, w_cols]
+    if z_rows is not None:
+        C1, D11, D12 = C1[z_rows], D11[z_rows], D12[z_rows]
+    if u_out:
+        C1, D11, D12 = np.zeros((p.nu, p.n)), np.zeros((p.nu, B1.shape[1])), np.eye(p.nu)
+    Ak, Bk, Ck, Dk = ctrl.Ak, ctrl.Bk, ctrl.Ck, ctrl.Dk
+    M = np.linalg.inv(np.eye(p.nu) - Dk @ p.D22)
+    # u = Fx x + Fk xk + Fw w; y = C2 x + D21 w + D22 u
+    Fx, Fk, Fw = M @ Dk @ p.C2, M @ Ck, M @ Dk @ D21
+    Yx, Yk, Yw = p.C2 + p.D22 @ Fx, p.D22 @ Fk, D21 + p.D22 @ Fw
+    A = np.block([[p.A + p.B2 @ Fx, p.B2 @ Fk], [Bk @ Yx, Ak + Bk @ Yk]])
+    B = np.vstack([B1 + p.B2 @ Fw, Bk @ Yw])
+    C = np.hstack([C1 + D12 @ Fx, D12 @ Fk])
+    D = D11 + D12 @ Fw
+    return A, B, C, D
+
+
+def _common(r: Any, method: str) -> None:
+    assert r.method == method and r.verified and r.reason == "" and r.solver == "clarabel"
+    assert r.solver_status == "optimal" and set(r.timings_s) == {"lmi", "verify", "total"}
+    assert 0 < r.timings_s["lmi"] and 0 < r.timings_s["verify"]
+    assert r.timings_s["lmi"] + r.timings_s["verify"] <= r.timings_s["total"] < 60
+    st = _check(r, "stability")
+    assert st.ok and st.bound is None and st.note == ""
+    assert st.achieved == pytest.approx(float(np.max(r.closed_loop_poles.real)), abs=1e-12)
+
+
+def test_hinf_state_feedback_of_a_scalar_plant_closed_form() -> None:
+    p = _scalar()
+    r = synthesize(p, "hinf")
+    _common(r, "hinf")
+    assert r.optimum == pytest.approx(GAMMA_STAR, rel=1e-5)
+    assert r.bound == pytest.approx(r.optimum * 1.005, rel=1e-7)  # the documented back-off
+    A, B, C, D = _loop(p, r.controller)
+    hinf = _hinf_scan(A, B, C, D)
+    assert r.achieved == pytest.approx(hinf, rel=1e-7)
+    assert GAMMA_STAR * (1 - 1e-9) <= r.achieved <= r.bound
+    assert r.K == pytest.approx(np.array([[-(-1.0 + M_STAR)]]), rel=2e-3) and r.structure == "state_feedback"
+    assert np.array_equal(r.controller.Dk, r.K) and r.controller.order == 0
+    assert r.closed_loop_poles == pytest.approx(np.linalg.eigvals(A), abs=1e-9)
+    assert [c.name for c in r.checks] == ["stability", "hinf"]
+    h = _check(r, "hinf")
+    assert h.ok and h.bound == r.bound and h.achieved == r.achieved and h.note == ""
+    assert r.metrics["hinf"] == r.achieved and r.metrics["hinf_peak_frequency_rad_s"] == pytest.approx(0.0, abs=1e-6)
+    assert r.metrics["h2"] == pytest.approx(_h2_gram(A, B, C), rel=1e-8)
+    Au, Bu, Cu, Du = _loop(p, r.controller, u_out=True)
+    assert r.metrics["control_hinf"] == pytest.approx(_hinf_scan(Au, Bu, Cu, Du), rel=1e-7)
+    assert set(r.metrics) == {"hinf", "hinf_peak_frequency_rad_s", "h2", "control_hinf"}
+    assert r.constraints == Constraints() and r.extra == {} and r.scaling == "modal"
+    assert r.u_names == p.u_names and r.y_names == p.y_names
+
+
+def test_hinf_backoff_scale_and_scs() -> None:
+    p = _scalar()
+    r = synthesize(p, "hinf", backoff=0.1, scale=False)
+    assert r.scaling == "none"
+    assert r.optimum == pytest.approx(GAMMA_STAR, rel=1e-5)
+    assert r.bound == pytest.approx(r.optimum * 1.1, rel=1e-7)
+    A, B, C, D = _loop(p, r.controller)
+    assert GAMMA_STAR * (1 - 1e-9) <= _hinf_scan(A, B, C, D) <= r.bound
+    r = synthesize(p, "hinf", solver="scs")
+    assert r.solver == "scs" and r.optimum == pytest.approx(GAMMA_STAR, rel=1e-3)
+
+
+def test_h2_state_feedback_against_the_riccati_optimum() -> None:
+    p = _scalar()
+    r = synthesize(p, "h2")
+    _common(r, "h2")
+    P = scipy.linalg.solve_continuous_are(p.A, p.B2, p.C1.T @ p.C1, p.D12.T @ p.D12)
+    h2_star = float(np.sqrt(np.trace(p.B1.T @ P @ p.B1)))
+    assert r.optimum == pytest.approx(h2_star, rel=1e-5)
+    assert r.bound == pytest.approx(r.optimum * 1.005, rel=1e-7)
+    A, B, C, _ = _loop(p, r.controller)
+    assert r.achieved == pytest.approx(_h2_gram(A, B, C), rel=1e-8)
+    assert h2_star * (1 - 1e-9) <= r.achieved <= r.bound
+    assert [c.name for c in r.checks] == ["stability", "h2"]
+    assert _check(r, "h2").bound == r.bound and _check(r, "h2").achieved == r.achieved
+
+
+def test_mixed_default_bound_is_a_factor_above_the_hinf_optimum() -> None:
+    p = _scalar()
+    r = synthesize(p, "mixed")
+    _common(r, "mixed")
+    assert r.constraints.max_hinf == pytest.approx(1.5 * GAMMA_STAR, rel=1e-5)
+    A, B, C, D = _loop(p, r.controller)
+    hinf, h2 = _hinf_scan(A, B, C, D), _h2_gram(A, B, C)
+    assert hinf <= r.constraints.max_hinf * (1 + 1e-6)
+    assert r.achieved == pytest.approx(h2, rel=1e-8) and h2 <= r.bound
+    assert r.bound == pytest.approx(r.optimum * 1.005, rel=1e-7)
+    P = scipy.linalg.solve_continuous_are(p.A, p.B2, p.C1.T @ p.C1, p.D12.T @ p.D12)
+    assert h2 >= float(np.sqrt(np.trace(p.B1.T @ P @ p.B1))) * (1 - 1e-9)
+    assert [c.name for c in r.checks] == ["stability", "mixed", "max_hinf"]
+    mh = _check(r, "max_hinf")
+    assert mh.ok and mh.bound == r.constraints.max_hinf and mh.achieved == pytest.approx(hinf, rel=1e-7)
+
+
+def test_mixed_given_bound() -> None:
+    p = _scalar()
+    r = synthesize(p, "mixed", constraints={"max_hinf": 0.95})
+    assert r.constraints.max_hinf == 0.95
+    A, B, C, D = _loop(p, r.controller)
+    assert GAMMA_STAR <= _hinf_scan(A, B, C, D) <= 0.95 * (1 + 1e-6)
+    assert r.achieved == pytest.approx(_h2_gram(A, B, C), rel=1e-8)
+    assert r.achieved <= r.bound
+    with pytest.raises(InfeasibleError, match="max_hinf = 0.85 cannot be met by any state feedback") as e:
+        synthesize(p, "mixed", constraints={"max_hinf": 0.85})
+    assert e.value.field == "constraints.max_hinf"
+
+
+@pytest.mark.parametrize(("cons", "m_at"), [
+    ({"min_decay_rate": 10.0}, 10.0),
+    ({"max_natural_frequency_rad_s": 2.0}, 2.0),
+    ({"max_control_gain": 2.0}, 3.0),   # |k| <= 2: the pole at -(1 + 2)
+    ({"max_control_hinf": 1.0}, 2.0),   # |k| b1 / m <= 1 with k = 1 - m: m <= 2
+])
+def test_hinf_constrained_scalar_closed_forms(cons: dict[str, float], m_at: float) -> None:
+    p = _scalar()
+    r = synthesize(p, "hinf", constraints=cons)
+    _common(r, "hinf")
+    g = _gamma_of_pole(m_at)
+    A, B, C, D = _loop(p, r.controller)
+    pole = float(np.linalg.eigvals(A)[0].real)
+    hinf = _hinf_scan(A, B, C, D)
+    # the constrained optimum is at the boundary; the LMI's (one Lyapunov matrix) is no lower
+    assert g * (1 - 1e-5) <= r.optimum <= g * 1.01
+    assert g * (1 - 1e-9) <= hinf <= r.bound
+    name = next(iter(cons))
+    c = _check(r, name)
+    assert c.ok and c.bound == cons[name] and c.note == ""
+    if name == "min_decay_rate":
+        assert pole <= -10.0 and c.achieved == pytest.approx(-pole, rel=1e-12)
+    elif name == "max_natural_frequency_rad_s":
+        assert abs(pole) <= 2.0 and c.achieved == pytest.approx(abs(pole), rel=1e-12)
+    elif name == "max_control_gain":
+        assert abs(r.K[0, 0]) <= 2.0 * (1 + 1e-6) and c.achieved == pytest.approx(abs(r.K[0, 0]), rel=1e-12)
+    else:
+        Au, Bu, Cu, Du = _loop(p, r.controller, u_out=True)
+        eff = _hinf_scan(Au, Bu, Cu, Du)
+        assert eff <= 1.0 * (1 + 1e-6) and c.achieved == pytest.approx(eff, rel=1e-7)
+    assert [x.name for x in r.checks] == ["stability", "hinf", name]
+
+
+def test_hinf_min_damping_of_an_oscillator() -> None:
+    p = _osc_cross()
+    r0 = synthesize(p, "hinf")
+    lam0 = np.linalg.eigvals(_loop(p, r0.controller)[0])
+    assert np.min(-lam0.real / np.abs(lam0)) < 0.8  # the region is active
+    r = synthesize(p, "hinf", constraints={"min_damping": 0.9})
+    lam = np.linalg.eigvals(_loop(p, r.controller)[0])
+    zeta = float(np.min(-lam.real / np.abs(lam)))
+    assert zeta >= 0.9
+    c = _check(r, "min_damping")
+    assert c.ok and c.bound == 0.9 and c.achieved == pytest.approx(zeta, rel=1e-9)
+    # the region costs performance: the bound is above the unconstrained optimum
+    assert r.optimum > r0.optimum * 1.01
+    A, B, C, D = _loop(p, r.controller)
+    assert r0.optimum * (1 - 1e-6) <= _hinf_scan(A, B, C, D) <= r.bound
+
+
+# --------------------------------------------------------------------------- infeasible constraints named
+
+@pytest.mark.parametrize(("method", "cons", "name"), [
+    # x' = x + ...: stabilising needs |k| > 1, and then |T_uw(0)| = 2 |k| / (|k| - 1) > 2
+    ("hinf", {"max_control_hinf": 1.0, "min_decay_rate": 0.1}, "max_control_hinf"),
+    ("h2", {"max_control_gain": 0.5}, "max_control_gain"),
+])
+def test_a_constraint_that_cannot_be_met_alone_is_named(method: str, cons: dict[str, float], name: str) -> None:
+    with pytest.raises(InfeasibleError, match=rf"the constraint {name} = {cons[name]} cannot be met by any state feedback"
+                       r" with a common Lyapunov matrix") as e:
+        synthesize(_scalar(a=1.0), method, constraints=cons)
+    assert e.value.field == f"constraints.{name}"
+
+
+def test_constraints_feasible_alone_but_not_together() -> None:
+    # |k| <= 1 puts the pole at -2 at most; a decay rate of 5 needs |k| >= 4
+    with pytest.raises(InfeasibleError, match=r"each constraint is feasible alone, but together "
+                       r"\['min_decay_rate', 'max_control_gain'\] are infeasible") as e:
+        synthesize(_scalar(), "h2", constraints={"min_decay_rate": 5.0, "max_control_gain": 1.0})
+    assert e.value.field == "constraints"
+
+
+def test_output_feedback_infeasible_constraint_is_named_for_a_controller() -> None:
+    # an unstable plant cannot be stabilised with an arbitrarily small control effort
+    p = plant_from_arrays([[1.0]], [[2.0, 0.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], None, [[0.0], [0.5]], [[0.0, 0.3]])
+    with pytest.raises(InfeasibleError, match="max_control_hinf = 0.01 cannot be met by any controller") as e:
+        synthesize(p, "hinf", constraints={"max_control_hinf": 0.01})
+    assert e.value.field == "constraints.max_control_hinf"
+
+
+# --------------------------------------------------------------------------- output feedback
+
+def _of_scalar(d22: float = 0.0) -> Any:
+    return plant_from_arrays([[-1.0]], [[2.0, 0.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], None, [[0.0], [0.5]],
+                             [[0.0, 0.3]], [[d22]])
+
+
+@pytest.mark.parametrize("d22", [0.0, 0.4])
+def test_hinf_output_feedback_against_python_control(d22: float) -> None:
+    import control
+
+    from tests.engine.synthesis.synthesis_cases import to_control
+
+    p = _of_scalar(d22)
+    gam = float(control.hinfsyn(to_control(_of_scalar()), 1, 1)[2])
+    r = synthesize(p, "hinf")
+    _common(r, "hinf")
+    assert r.structure == "output_feedback" and r.K is None and r.controller.order == 1
+    assert r.optimum == pytest.approx(gam, rel=1e-4)
+    A, B, C, D = _loop(p, r.controller)
+    assert np.max(np.linalg.eigvals(A).real) < 0
+    hinf = _hinf_scan(A, B, C, D)
+    assert gam * (1 - 1e-6) <= hinf <= r.bound and r.achieved == pytest.approx(hinf, rel=1e-6)
+    assert set(r.controller_dict()) == {"A", "B", "C", "D", "inputs", "outputs"}
+
+
+def test_h2_output_feedback_against_python_control() -> None:
+    import control
+
+    from tests.engine.synthesis.synthesis_cases import to_control
+
+    p = _of_scalar()
+    k = control.h2syn(to_control(p), 1, 1)
+    A, B, C, D = _loop(p, Controller(k.A, k.B, k.C, k.D))
+    h2_star = _h2_gram(A, B, C)
+    r = synthesize(p, "h2")
+    _common(r, "h2")
+    assert r.optimum == pytest.approx(h2_star, rel=1e-4)
+    A, B, C, D = _loop(p, r.controller)
+    assert np.all(D == 0)
+    assert h2_star * (1 - 1e-9) <= _h2_gram(A, B, C) <= r.bound
+    assert r.achieved == pytest.approx(_h2_gram(A, B, C), rel=1e-7)
+
+
+# --------------------------------------------------------------------------- bmax
+
+def test_bmax_state_feedback_verified_by_a_scan() -> None:
+    p = _osc_cross()
+    r = synthesize(p, "bmax")
+    _common(r, "bmax")
+    assert r.constraints.max_control_hinf == 1.0 and r.constraints.max_natural_frequency_rad_s == pytest.approx(4.0)
+    Acl = p.A + p.B2 @ r.K @ p.C2
+    lam = np.linalg.eigvals(Acl)
+    assert np.max(np.abs(lam)) <= 4.0 * (1 + 1e-6) and np.max(lam.real) < 0
+    bm, wc = _bmax_scan(Acl, p.cutting.Bw, p.cutting.Cz)
+    assert r.achieved == pytest.approx(bm, rel=1e-6) and r.metrics["b_max"] == pytest.approx(bm, rel=1e-6)
+    assert bm >= r.bound * (1 - 1e-6) and r.optimum >= r.bound
+    # better than the open loop's b_max, far
+    assert bm > 3 * _bmax_scan(p.A, p.cutting.Bw, p.cutting.Cz)[0]
+    Au, Bu, Cu, Du = _loop(p, r.controller, u_out=True)
+    eff = _hinf_scan(Au, Bu, Cu, Du)
+    assert eff <= 1.0 * (1 + 1e-6) and r.metrics["control_hinf"] == pytest.approx(eff, rel=1e-7)
+    b = _check(r, "bmax")
+    assert b.ok and b.bound == r.bound and b.achieved == r.achieved and b.note == ""
+    assert [c.name for c in r.checks] == ["stability", "max_control_hinf", "max_natural_frequency_rad_s", "bmax"]
+    x = r.extra["bmax"]
+    assert x["starts"] == 2 and 0 < x["lmi_optimum_b"] <= bm * (1 + 1e-6)
+    assert set(x) == {"lmi_optimum_b", "starts", "note"}
+    assert set(r.to_dict()["bmax"]) == set(x)
+
+
+def test_bmax_state_feedback_regions_and_gain_bound() -> None:
+    p = _osc_cross()
+    r = synthesize(p, "bmax", constraints={"min_damping": 0.5, "min_decay_rate": 0.5, "max_control_gain": 5.0})
+    Acl = p.A + p.B2 @ r.K @ p.C2
+    lam = np.linalg.eigvals(Acl)
+    assert np.min(-lam.real / np.abs(lam)) >= 0.5 and np.max(lam.real) <= -0.5
+    assert np.linalg.norm(r.K @ p.C2, 2) <= 5.0 * (1 + 1e-6)
+    assert r.constraints.max_control_hinf is None
+    bm, _ = _bmax_scan(Acl, p.cutting.Bw, p.cutting.Cz)
+    assert bm >= r.bound * (1 - 1e-6) and r.achieved == pytest.approx(bm, rel=1e-6)
+
+
+def test_bmax_infeasible_control_effort_is_named() -> None:
+    # an unstable oscillator (negative damping) needs some control effort per cutting force
+    A = np.array([[0.0, 1.0], [-4.0, 0.4]])
+    p = plant_from_arrays(A, [[0.0], [1.0]], [[0.0], [1.0]], [[1.0, 0.0], [0.0, 0.0]], np.eye(2), None,
+                          [[0.0], [0.5]], None, cutting=(0, 0))
+    with pytest.raises(InfeasibleError, match="max_control_hinf = 0.01 cannot be met") as e:
+        synthesize(p, "bmax", constraints={"max_control_hinf": 0.01})
+    assert e.value.field == "constraints.max_control_hinf"
+
+
+def test_bmax_output_feedback_verified_by_a_scan() -> None:
+    A = np.array([[0.0, 1.0], [-4.0, -0.4]])
+    p = plant_from_arrays(A, [[0.0, 0.0], [1.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0], [0.0, 0.0]], [[1.0, 0.0]], None,
+                          [[0.0], [0.5]], [[0.0, 0.1]], cutting=(0, 0))
+    r = synthesize(p, "bmax")
+    _common(r, "bmax")
+    assert r.structure == "output_feedback"
+    Ac, Bc, Cc, _ = _loop(p, r.controller, w_cols=[0], z_rows=[0])
+    bm, _ = _bmax_scan(Ac, Bc, Cc)
+    assert bm >= r.bound * (1 - 1e-6) and r.achieved == pytest.approx(bm, rel=1e-6)
+    assert r.bound == pytest.approx(r.optimum, rel=0.02) and r.bound <= r.optimum
+    Au, Bu, Cu, Du = _loop(p, r.controller, u_out=True)
+    assert _hinf_scan(Au, Bu, Cu, Du) <= 1.0 * (1 + 1e-6)
