@@ -60,6 +60,7 @@ def test_every_check_of_the_sweep(rig: RigModel, sweep: KDSweep) -> None:
     test_to_dict(sweep)
     test_to_dict_of_an_infinite_boundary_and_no_pinning_zero(sweep)
     test_lobe_envelope_bounds_and_speeds(sweep)
+    test_lobe_envelope_against_a_brute_force_scan(rig, sweep)
     for which in ("first", "last"):
         test_b_max_and_frf_against_the_closed_loop(rig, sweep, which)
 
@@ -167,6 +168,42 @@ def test_lobe_envelope_bounds_and_speeds(sweep: KDSweep) -> None:
         # the speed grid's resolution) where a lobe's minimum falls
         assert np.all(env >= sweep.b_max[i] * (1 - 1e-9))
         assert np.min(env) <= 1.1 * sweep.b_max[i]
+
+
+def brute_force_envelope(sys, speeds_rpm: np.ndarray, radius: float) -> np.ndarray:  # noqa: ANN001
+    """The turning boundary of g_yt,w from its definition on a dense grid (0.002 rad/s within
+    8 rad/s of every closed-loop pole in the band, 0.05 rad/s elsewhere up to the band's
+    radius): the smallest -1 / (2 Re G) where omega 60 / n - epsilon crosses a multiple of 2 pi
+    with Re G < 0 (epsilon's own 2 pi wraps excluded)."""
+    lam = np.linalg.eigvals(sys.A)
+    lam = lam[(lam.imag > 0) & (np.abs(lam) < radius)]
+    w = np.concatenate([np.linspace(1.0, radius, 40001)]
+                       + [np.arange(abs(p) - 8.0, abs(p) + 8.0, 0.002) for p in lam])
+    w = np.unique(w[(w > 0) & (w <= radius)])
+    G = frequency_response(sys, w, ["y_t"], ["w"]).reshape(-1)
+    neg = G.real < 0
+    depth = np.where(neg, -1.0 / (2.0 * np.where(neg, G.real, -1.0)), np.inf)
+    eps = np.mod(np.pi + 2.0 * np.angle(-G), 2 * np.pi)
+    out = np.full(speeds_rpm.size, np.inf)
+    for i, n in enumerate(speeds_rpm):
+        h = (w * 60.0 / n - eps) / (2 * np.pi)
+        fl = np.floor(h)
+        idx = np.flatnonzero((fl[1:] != fl[:-1]) & neg[1:] & neg[:-1] & (np.abs(np.diff(h)) < 0.5))
+        if idx.size:
+            out[i] = np.minimum(depth[idx], depth[idx + 1]).min()
+    return out
+
+
+def test_lobe_envelope_against_a_brute_force_scan(rig: RigModel, sweep: KDSweep) -> None:
+    """The envelope of every K_D against the definition (it read 12 and 22 times too high at
+    two speeds of the lowest K_D before lobes.py kept the crossings next to a resonance)."""
+    for i, kd in enumerate(sweep.kd_Ns_per_m):
+        exact = brute_force_envelope(rig.with_kd(float(kd)), sweep.lobe_speed_rpm, sweep.radius_rad_s)
+        assert np.all(np.isfinite(exact)) and np.all(np.isfinite(sweep.lobe_b_lim[i]))
+        ratio = sweep.lobe_b_lim[i] / exact
+        # the lowest K_D's 0.15 % mode is the hardest for the 41-points-per-mode grid (1.08 at
+        # a lobe's flank); every other gain is within 0.5 %
+        assert 0.99 < ratio.min() and ratio.max() < (1.1 if i == 0 else 1.01), (kd, ratio)
 
 
 def test_to_dict(sweep: KDSweep) -> None:
