@@ -662,3 +662,67 @@ def test_report_integrator_is_not_stable(method: str) -> None:
     rep, dc = D.discretization_report({"A": [[0.0]], "B": [[1.0]], "C": [[1.0]], "D": [[0.0]]}, 0.01, method)
     assert dc.A[0, 0] == 1.0
     assert rep["controller_stable"] is False
+
+
+# --------------------------------------------------------------------------- ties in the pole order, the refusals' texts
+
+# five conjugate pairs at T = 0.1: |ln z| = |s| T ties exactly within each pair
+S_PAIRS = [-1 + 2j, -0.5 + 1j, -3 + 0.5j, -2 + 4j, -0.2 + 0.1j]
+
+
+def test_pole_order_keeps_ties_in_input_order() -> None:
+    # sorted by |ln z| with a stable sort: each pair stays as given (+imag first); Python's sorted is stable
+    T = 0.1
+    z = np.exp(np.array([p for s in S_PAIRS for p in (s, s.conjugate())]) * T)
+    want = sorted(z, key=lambda p: abs(np.log(p)))
+    out = D.pole_list(z, T)
+    assert [complex(p["real"], p["imag"]) for p in out] == [complex(float(p.real), float(p.imag)) for p in want]
+    assert [p["imag"] > 0 for p in out] == [True, False] * 5
+    # the controller's poles: a block-diagonal Ad with the same pairs, ordered likewise from the eigenvalues
+    A = np.zeros((10, 10))
+    for k, s in enumerate(S_PAIRS):
+        p = np.exp(s * T)
+        A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[p.real, p.imag], [-p.imag, p.real]]
+    dc = DiscreteController(A, np.ones((10, 1)), np.ones((1, 10)), np.zeros((1, 1)), T, "tustin", None, ("y",),
+                            ("u",))
+    ev = np.linalg.eigvals(A)
+    np.testing.assert_array_equal(dc.poles(), np.array(sorted(ev, key=lambda p: abs(np.log(p)))))
+
+
+@pytest.mark.parametrize("name,a,b,c,d,T", [
+    # Q = 1/(1 + 50): Bd = Q 1e308 100 = 1.96e308 overflows, Ad = -49/51 does not
+    ("B", -1.0, 1e308, 1.0, 0.0, 100.0),
+    # Q = 1/(1 - 1/2) = 2: Cd = 2e308 overflows, Ad = 3 and Bd = 2 do not
+    ("C", 1.0, 1.0, 1e308, 0.0, 1.0),
+    # A = 0: Ad = 1, Bd = Cd = 1e154, Dd = 1.5e308 + 1e308 / 2 overflows
+    ("D", 0.0, 1e154, 1e154, 1.5e308, 1.0),
+])
+def test_overflow_names_the_matrix(name: str, a: float, b: float, c: float, d: float, T: float) -> None:
+    with pytest.raises(NonFiniteError) as exc, np.errstate(all="ignore"):
+        discretize([[a]], [[b]], [[c]], [[d]], T, "tustin")
+    assert exc.value.field == "sample_time_s"
+    assert exc.value.detail == f"the discrete {name} overflows at sample_time_s = {T:g}"
+
+
+def test_refusal_texts_in_full() -> None:
+    with pytest.raises(DimensionMismatchError) as e1:
+        D.continuous_controller({"A": [[1.0, 0.0]], "B": [[1.0]], "C": [[1.0]], "D": [[1.0]]})
+    assert e1.value.detail == "A must be square"
+    with pytest.raises(NonFiniteError) as e2:
+        discretize([[A_]], [[B_]], [[C_]], [[D_]], float("nan"))
+    assert e2.value.detail == "sample_time_s must be a finite number of seconds"
+    with pytest.raises(InvalidParameterError) as e3:
+        discretize([[A_]], [[B_]], [[C_]], [[D_]], 0.01, "prewarp")
+    assert e3.value.detail == "the prewarp method needs prewarp_rad_s"
+    g = _gain(-1.0, 0.01)
+    with pytest.raises(InvalidParameterError) as e4:
+        D.sampled_loop(_plant(), g, delay_samples=-1)
+    assert e4.value.detail == "delay_samples must be 0 or 1"
+    with pytest.raises(InvalidParameterError) as e5:
+        D.sampled_loop(_plant(), g, cutting_input="u")
+    assert e5.value.detail == "the cutting input cannot also be the control"
+    sys2 = StateSpace.from_arrays([[-P_]], [[1.0, 2.0]], [[1.0], [1.0]], [[0.5, 0.0], [0.0, 0.0]], ["u", "w"],
+                                  ["y", "y_t"])
+    with pytest.raises(InvalidParameterError) as e6:
+        D.sampled_loop(sys2, _gain(2.0, 0.01), delay_samples=0)
+    assert e6.value.detail == "the loop without delay is ill-posed (I - Dd Dyu singular)"
