@@ -367,12 +367,26 @@ def _cut_plant(s: Subject, output: str, input: str) -> Any:
 
 
 def _closed_loop_poles(chk: CheckSpec, s: Subject) -> np.ndarray:
-    from app.engine.synthesis.verify import closed_loop, eigvals
+    """Poles of the model with the controller on its named channels (u = Ck xk + Dk y).
+
+    Formed from the model directly: stability needs no cutting channel, so a model whose
+    only input is the control input is judged too. D_yu != 0 is handled (the loop must be
+    well posed: I - Dk D_yu invertible).
+    """
+    from app.engine.synthesis.verify import eigvals
 
     assert s.controller is not None
-    out, inp = _cutting_channel(s)
-    plant = _cut_plant(s, out, inp)
-    return eigvals(closed_loop(plant, s.controller.controller).A)
+    m, K = s.model, s.controller.controller
+    ui = [m.input_index(u) for u in s.controller.outputs]
+    yi = [m.output_index(y) for y in s.controller.inputs]
+    Bu, Cy, Dyu = m.B[:, ui], m.C[yi, :], m.D[np.ix_(yi, ui)]
+    M = np.eye(len(ui)) - K.Dk @ Dyu
+    if np.linalg.cond(M) > 1e12:
+        raise InvalidParameterError("the loop is ill-posed: I - Dk D_yu is singular", field="subject.controller")
+    Ux = np.linalg.solve(M, K.Dk @ Cy)  # u = Ux x + Uk xk
+    Uk = np.linalg.solve(M, K.Ck)
+    A = np.block([[m.A + Bu @ Ux, Bu @ Uk], [K.Bk @ (Cy + Dyu @ Ux), K.Ak + K.Bk @ Dyu @ Uk]])
+    return eigvals(A)
 
 
 def _cutting_channel(s: Subject) -> tuple[str, str]:

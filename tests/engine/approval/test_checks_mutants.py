@@ -148,10 +148,40 @@ def test_the_cutting_channel_of_a_model_without_y_t_and_w() -> None:
     spec = ControllerSpec.from_dict({"K": [[-3.0]], "inputs": ["y"], "outputs": ["u"]})
     got = one({"kind": "stable"}, Subject(sys, controller=spec))
     assert got["evidence"]["closed_loop_max_real_part"] == pytest.approx(-4.0, rel=1e-12)
-    # no input left for the cutting force: the check fails with the reason, it does not crash
+    # no input left for a cutting force: stability needs none, the closed loop is formed all the
+    # same (it used to fail with "could not be computed: an input cannot be both control and
+    # disturbance")
     sys = StateSpace.from_arrays([[-1.0]], [[1.0]], [[1.0]], None, ["u"], ["y"])
     got = one({"kind": "stable"}, Subject(sys, controller=spec))
-    assert not got["passed"] and got["detail"].startswith("could not be computed: ")
+    assert got["passed"] and got["evidence"]["closed_loop_max_real_part"] == pytest.approx(-4.0, rel=1e-12)
+    # an unstable closed loop of such a model fails on its value: u = +3 y gives +2
+    spec = ControllerSpec.from_dict({"K": [[3.0]], "inputs": ["y"], "outputs": ["u"]})
+    got = one({"kind": "stable"}, Subject(sys, controller=spec))
+    assert not got["passed"] and got["evidence"]["closed_loop_max_real_part"] == pytest.approx(2.0, rel=1e-12)
+
+
+def test_closed_loop_of_a_dynamic_controller_with_a_direct_term_against_python_control() -> None:
+    """A two-mode plant with D_yu != 0 and a first-order controller with Dk != 0, on the
+    model's named channels (u2 drives, y2 is measured; the other channels stay open): the
+    closed-loop poles against python-control's positive feedback of the u2 -> y2 channel."""
+    import control
+
+    A = np.array([[0.0, 1.0, 0.0, 0.0], [-4.0, -0.4, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -25.0, -1.0]])
+    B = np.array([[0.0, 0.0], [1.0, 0.3], [0.0, 0.0], [0.5, 1.0]])
+    C = np.array([[1.0, 0.0, 0.0, 0.0], [0.2, 0.0, 1.0, 0.1]])
+    D = np.array([[0.0, 0.0], [0.0, 0.25]])
+    sys = StateSpace.from_arrays(A, B, C, D, ["w", "u2"], ["y1", "y2"])
+    Ak, Bk, Ck, Dk = [[-3.0]], [[1.0]], [[-2.0]], [[-0.8]]
+    spec = ControllerSpec.from_dict({"A": Ak, "B": Bk, "C": Ck, "D": Dk, "inputs": ["y2"], "outputs": ["u2"]})
+    got = one({"kind": "stable"}, Subject(sys, controller=spec))
+    g = control.ss(A, B[:, [1]], C[[1], :], D[[1]][:, [1]])
+    k = control.ss(Ak, Bk, Ck, Dk)
+    expected = float(np.max(control.poles(control.feedback(g, k, sign=+1)).real))
+    assert got["evidence"]["closed_loop_max_real_part"] == pytest.approx(expected, rel=1e-9)
+    # I - Dk D_yu singular (Dk = 4 against D_yu = 0.25): refused with the reason, no number
+    spec = ControllerSpec.from_dict({"K": [[4.0]], "inputs": ["y2"], "outputs": ["u2"]})
+    got = one({"kind": "stable"}, Subject(sys, controller=spec))
+    assert not got["passed"] and got["detail"].startswith("could not be computed: the loop is ill-posed")
 
 
 # --------------------------------------------------------------------------- fit
