@@ -8,6 +8,7 @@ eigenvalues, and the closed-form optimum of a scalar plant.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -123,6 +124,7 @@ def test_lqr_against_riccati_and_gramian() -> None:
     assert [c.name for c in r.checks] == ["stability", "lqr_gain_agreement", "lq_cost"]
     st = _check(r, "stability")
     assert st.ok and st.bound is None and st.achieved == pytest.approx(float(np.max(poles.real)), abs=1e-9)
+    assert st.note == ""
     ag = _check(r, "lqr_gain_agreement")
     assert ag.ok and ag.bound == 1e-6 and ag.achieved == r.extra["lqr"]["relative_difference"] and ag.note == ""
     lq = _check(r, "lq_cost")
@@ -172,27 +174,62 @@ def test_lqr_refusals() -> None:
     p = _osc_cross()
     # output feedback (one measurement)
     po = plant_from_arrays(p.A, p.B1, p.B2, p.C1, np.array([[1.0, 0.0]]), None, p.D12, None)
-    with pytest.raises(InvalidParameterError, match="state measured") as e:
+    with pytest.raises(InvalidParameterError) as e:
         synthesize(po, "lqr")
     assert e.value.field == "roles.measured"
+    assert e.value.detail == "lqr needs the state measured (C2 square invertible, D21 = D22 = 0)"
     pd = plant_from_arrays(p.A, p.B1, p.B2, p.C1, np.eye(2), np.array([[0.0], [0.1]]), p.D12, None)
-    with pytest.raises(InvalidParameterError, match="D11 = 0") as e:
+    with pytest.raises(InvalidParameterError) as e:
         synthesize(pd, "lqr")
     assert e.value.field == "plant.D11"
+    assert e.value.detail == "lqr needs D11 = 0 (no direct feedthrough from w to z)"
     # no control weight: R = 0
     pr = plant_from_arrays(p.A, p.B1, p.B2, p.C1, np.eye(2), None, np.zeros((2, 1)), None)
-    with pytest.raises(InvalidParameterError, match="full column rank") as e:
+    with pytest.raises(InvalidParameterError) as e:
         synthesize(pr, "lqr")
     assert e.value.field == "weights.control"
+    assert e.value.detail == "lqr needs D12 of full column rank (a control weight)"
+    # two controls, the second with a weight 1e-5 against 1e2 for the first: R = diag(1e4, 1e-10)
+    # is singular relative to its largest entry (the rule is relative, 1e-12 of max |R|)
+    B2 = np.array([[0.0, 0.0], [1.0, 1.0]])
+    D12 = np.array([[0.0, 0.0], [0.0, 0.0], [1e2, 0.0], [0.0, 1e-5]])
+    p2 = plant_from_arrays(p.A, p.B1, B2, np.vstack([p.C1, np.zeros((2, 2))]), np.eye(2), None, D12, None)
+    with pytest.raises(InvalidParameterError) as e:
+        synthesize(p2, "lqr")
+    assert e.value.field == "weights.control"
+
+
+@pytest.mark.parametrize(("sz", "su"), [(1e-4, 1e-4), (1.0, 1e-2), (1e-2, 1.0)])
+def test_lqr_weights_far_from_one(sz: float, su: float) -> None:
+    # the LQ LMI is normalised by its largest weight: tiny or unbalanced weights still agree
+    q = _osc_cross()
+    p = plant_from_arrays(q.A, q.B1, q.B2, q.C1 * sz, np.eye(2), None, q.D12 * su, None)
+    r = synthesize(p, "lqr")
+    Q, R, N = p.C1.T @ p.C1, p.D12.T @ p.D12, p.C1.T @ p.D12
+    P = scipy.linalg.solve_continuous_are(p.A, p.B2, Q, R, s=N)
+    K = -np.linalg.solve(R, p.B2.T @ P + N.T)
+    assert np.allclose(r.K, K, rtol=1e-7)
+    K_lmi = np.array(r.extra["lqr"]["K_lmi"])
+    assert np.allclose(K_lmi, K, rtol=1e-6)
+    rel = float(np.linalg.norm(K_lmi - K) / np.linalg.norm(K))
+    assert r.extra["lqr"]["relative_difference"] == pytest.approx(rel, rel=1e-3, abs=1e-15)
+    assert r.achieved == pytest.approx(float(np.sqrt(np.trace(p.B1.T @ P @ p.B1))), rel=1e-8)
+    assert r.bound == pytest.approx(r.achieved, rel=1e-4)
 
 
 def test_lqr_riccati_without_a_stabilising_solution() -> None:
     # x' = u + w, z = [0 x; u]: the pole at 0 is unobservable in the cost (Q = 0), on the
-    # imaginary axis: no stabilising Riccati solution exists
+    # imaginary axis: no stabilising Riccati solution exists, the design is refused
     p = plant_from_arrays([[0.0]], [[1.0]], [[1.0]], [[0.0], [0.0]], [[1.0]], None, [[0.0], [1.0]], None)
     with pytest.raises((NotConvergedError, d.VerificationError)) as e:
         synthesize(p, "lqr")
-    assert e.value.field in ("plant", "method")
+    if isinstance(e.value, d.VerificationError):
+        assert e.value.field == "method"
+        assert e.value.detail.startswith("the lqr design failed verification: stability: unstable closed loop; "
+                                         "lqr_gain_agreement: LMI and Riccati gains differ by ")
+        assert e.value.detail.endswith(" (relative)")
+    else:
+        assert e.value.field == "plant"
 
 
 # --------------------------------------------------------------------------- cutting metrics, mode names
@@ -339,10 +376,11 @@ def test_synthesis_result_dicts() -> None:
         "timings_s": {"lmi": 0.5, "total": 1.0}, "lqr": {"a": 1}, "bmax": {"b": 2},
     }
     ctrl = Controller(np.array([[-1.0]]), np.array([[1.0, 2.0]]), np.array([[3.0]]), np.array([[4.0, 5.0]]))
-    r = _result(None, ctrl, {})
+    r = replace(_result(None, ctrl, {}), bound=1.75)
     want = {"A": [[-1.0]], "B": [[1.0, 2.0]], "C": [[3.0]], "D": [[4.0, 5.0]], "inputs": ["y1", "y2"], "outputs": ["u1"]}
     assert r.controller_dict() == want
     t = r.to_dict()
+    assert t["bound"] == 1.75
     assert t["controller"] == want and "lqr" not in t and "bmax" not in t and t["structure"] == "output_feedback"
     assert r.timings_s is not t["timings_s"]
 
@@ -672,3 +710,170 @@ def test_bmax_output_feedback_verified_by_a_scan() -> None:
     assert r.bound == pytest.approx(r.optimum, rel=0.02) and r.bound <= r.optimum
     Au, Bu, Cu, Du = _loop(p, r.controller, u_out=True)
     assert _hinf_scan(Au, Bu, Cu, Du) <= 1.0 * (1 + 1e-6)
+
+
+# --------------------------------------------------------------------------- _verify on hand-made controllers (no solve)
+
+#: u = -4 x on the scalar plant: pole -5, ||T||_inf = 2 sqrt(5) / 5 (at DC), ||T||_2 = sqrt(2),
+#: ||T_uw||_inf = 4 * 2 / 5 = 1.6.
+K4 = np.array([[-4.0]])
+HINF4, H24, EFF4 = 2.0 * np.sqrt(5.0) / 5.0, np.sqrt(2.0), 1.6
+
+
+def _ver(method: str, cons: Constraints, bound: float, optimum: float, K: Any = K4, p: Any = None,
+         lyap_active: bool = False) -> tuple[Any, ...]:
+    p = _scalar() if p is None else p
+    from app.engine.synthesis.scaling import identity_scaling
+
+    return d._verify(p, Controller.static(K), method, cons, bound, optimum, K, identity_scaling(p), lyap_active)
+
+
+def test_verify_values_of_a_known_loop() -> None:
+    checks, poles, metrics, achieved = _ver("hinf", Constraints(), 1.0, 0.85)
+    assert poles == pytest.approx(np.array([-5.0]))
+    assert achieved == pytest.approx(HINF4, rel=1e-9)
+    assert [c.to_dict() for c in checks] == [
+        {"name": "stability", "bound": None, "achieved": -5.0, "ok": True, "note": ""},
+        {"name": "hinf", "bound": 1.0, "achieved": pytest.approx(HINF4, rel=1e-9), "ok": True, "note": ""},
+    ]
+    assert metrics == {"hinf": pytest.approx(HINF4, rel=1e-9), "hinf_peak_frequency_rad_s": 0.0,
+                       "h2": pytest.approx(H24, rel=1e-9), "control_hinf": pytest.approx(EFF4, rel=1e-9)}
+    checks, _, _, achieved = _ver("h2", Constraints(), 1.5, 1.4)
+    assert achieved == pytest.approx(H24, rel=1e-9)
+    assert checks[1].name == "h2" and checks[1].ok and checks[1].bound == 1.5
+
+
+def test_verify_unstable_loop() -> None:
+    checks, poles, metrics, achieved = _ver("hinf", Constraints(), 1.0, 0.85, K=np.array([[2.0]]))
+    assert poles == pytest.approx(np.array([1.0])) and metrics == {} and np.isnan(achieved)
+    assert [c.to_dict() for c in checks] == [
+        {"name": "stability", "bound": None, "achieved": 1.0, "ok": False, "note": "closed-loop pole with Re = 1 >= 0"}]
+    # exactly on the axis is not stable either
+    checks, *_ = _ver("hinf", Constraints(), 1.0, 0.85, K=np.array([[1.0]]))
+    assert not checks[0].ok and checks[0].note == "closed-loop pole with Re = 0 >= 0"
+
+
+def test_verify_bound_exceeded_and_optimum_undercut() -> None:
+    # the achieved H-infinity norm above the certified bound (beyond the 1e-6 tolerance)
+    checks, *_ = _ver("hinf", Constraints(), HINF4 * (1 - 2e-6), 0.5)
+    assert not checks[1].ok
+    assert checks[1].note == f"achieved {HINF4:.8g} exceeds the certified bound {HINF4 * (1 - 2e-6):.8g}"
+    # within the tolerance it holds
+    assert _ver("hinf", Constraints(), HINF4 * (1 - 0.5e-6), 0.5)[0][1].ok
+    # an achieved value below the LMI optimum (beyond 1e-3) means the solver's optimum is wrong
+    opt = HINF4 / (1 - 2e-3)
+    checks, *_ = _ver("hinf", Constraints(), 2.0, opt)
+    assert not checks[1].ok
+    assert checks[1].note == (f"achieved {HINF4:.8g} below the LMI optimum {opt:.8g}: the solver's optimum is wrong")
+    assert _ver("hinf", Constraints(), 2.0, HINF4 / (1 - 0.5e-3))[0][1].ok
+    # ... not checked when the optimum is of a restricted problem: constraints, the Lyapunov bound
+    for cons in (Constraints(min_decay_rate=1.0), Constraints(max_control_hinf=5.0), Constraints(max_control_gain=10.0),
+                 Constraints(min_damping=0.1), Constraints(max_natural_frequency_rad_s=9.0)):
+        assert _ver("hinf", cons, 2.0, opt)[0][1].ok, cons
+    assert _ver("hinf", Constraints(), 2.0, opt, lyap_active=True)[0][1].ok
+    # h2 likewise
+    checks, *_ = _ver("h2", Constraints(), 1.0, 1.0)
+    assert not checks[1].ok and checks[1].note.startswith("achieved 1.4142136 exceeds")
+
+
+def test_verify_constraint_checks() -> None:
+    cons = Constraints(max_control_hinf=1.0, max_control_gain=3.0, min_decay_rate=6.0, min_damping=0.5,
+                       max_natural_frequency_rad_s=4.0)
+    checks, *_ = _ver("hinf", cons, 2.0, 0.5)
+    got = {c.name: c for c in checks}
+    assert [c.name for c in checks] == ["stability", "hinf", "max_control_hinf", "max_control_gain", "min_decay_rate",
+                                        "max_natural_frequency_rad_s", "min_damping"]
+    e = got["max_control_hinf"]
+    assert (not e.ok and e.bound == 1.0 and e.achieved == pytest.approx(EFF4, rel=1e-9)
+            and e.note == "control-effort bound exceeded")
+    g = got["max_control_gain"]
+    assert not g.ok and g.bound == 3.0 and g.achieved == pytest.approx(4.0) and g.note == "gain bound exceeded"
+    dr = got["min_decay_rate"]
+    assert not dr.ok and dr.bound == 6.0 and np.isnan(dr.achieved) and dr.note == "min_decay_rate: slowest pole has Re = -5 > -6"
+    wn = got["max_natural_frequency_rad_s"]
+    assert not wn.ok and wn.bound == 4.0 and np.isnan(wn.achieved) and wn.note.startswith("max_natural_frequency_rad_s: ")
+    z = got["min_damping"]  # a real pole has damping 1: holds
+    assert z.ok and z.bound == 0.5 and z.achieved == 1.0 and z.note == ""
+    # all within the bounds (the tolerance 1e-6 admits equality)
+    cons = Constraints(max_control_hinf=EFF4, max_control_gain=4.0, min_decay_rate=5.0, max_natural_frequency_rad_s=5.0)
+    checks, *_ = _ver("hinf", cons, 2.0, 0.5)
+    assert all(c.ok for c in checks), [c for c in checks if not c.ok]
+    got = {c.name: c for c in checks}
+    assert got["min_decay_rate"].achieved == pytest.approx(5.0) and got["max_natural_frequency_rad_s"].achieved == pytest.approx(5.0)
+    assert got["max_control_gain"].achieved == pytest.approx(4.0)
+    # the gain is checked only for a state-feedback gain
+    from app.engine.synthesis.scaling import identity_scaling
+
+    p = _scalar()
+    checks, *_ = d._verify(p, Controller.static(K4), "hinf", Constraints(max_control_gain=1.0), 2.0, 0.5, None,
+                           identity_scaling(p))
+    assert "max_control_gain" not in [c.name for c in checks]
+
+
+def test_verify_mixed_and_bmax_checks() -> None:
+    checks, _, metrics, achieved = _ver("mixed", Constraints(max_hinf=0.5), 2.0, 0.5)
+    assert achieved == pytest.approx(H24, rel=1e-9)
+    mh = checks[-1]
+    assert mh.name == "max_hinf" and not mh.ok and mh.bound == 0.5 and mh.note == "H-infinity bound exceeded"
+    assert mh.achieved == pytest.approx(HINF4, rel=1e-9)
+    checks, *_ = _ver("mixed", Constraints(max_hinf=HINF4), 2.0, 0.5)
+    assert checks[-1].ok and checks[-1].note == ""
+    # mixed: no optimum check (the H2 optimum with an H-infinity bound is not a lower bound)
+    assert _ver("mixed", Constraints(max_hinf=1.0), 2.0, 2.0)[0][1].ok
+    # bmax on the oscillator with a hand-made gain, against a scan
+    p = _osc_cross()
+    K = np.array([[-1.0, -1.5]])
+    Acl = p.A + p.B2 @ K
+    bm, _ = _bmax_scan(Acl, p.cutting.Bw, p.cutting.Cz)
+    checks, _, metrics, achieved = _ver("bmax", Constraints(), bm * (1 - 0.5e-6), 0.0, K=K, p=p)
+    assert achieved == pytest.approx(bm, rel=1e-6) and metrics["b_max"] == achieved
+    assert [c.name for c in checks] == ["stability", "bmax"] and checks[1].ok and checks[1].note == ""
+    checks, *_ = _ver("bmax", Constraints(), bm * (1 + 1e-4), 0.0, K=K, p=p)
+    assert not checks[1].ok
+    assert checks[1].note == f"achieved b_max {achieved:.8g} below the certified {bm * (1 + 1e-4):.8g}"
+    assert "peak_control_per_cutting_force" in metrics and "hinf" in metrics
+    # no stability limit: b_max inf holds against any bound
+    q = plant_from_arrays([[-1.0]], [[1.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], None, [[0.0], [1.0]], None, cutting=(0, 0))
+    checks, _, metrics, achieved = _ver("bmax", Constraints(), 1e6, 0.0, K=np.array([[-0.5]]), p=q)
+    assert achieved == float("inf") and checks[-1].ok and metrics["b_max_note"] == "no stability limit"
+    # hinf with a cutting channel: the metrics carry b_max, the achieved value stays the H-infinity norm
+    checks, _, metrics, achieved = _ver("hinf", Constraints(), 10.0, 0.0, K=K, p=p)
+    Acl, B, C, D = _sf_loop(p, K)
+    assert achieved == pytest.approx(_hinf_scan(Acl, B, C, D), rel=1e-7) and metrics["b_max"] == pytest.approx(bm, rel=1e-6)
+    assert [c.name for c in checks] == ["stability", "hinf"]
+
+
+def test_name_infeasible_without_constraints_names_the_plant() -> None:
+    p = _scalar()
+    pr, _ = d._scaled_problem(p, Constraints(), False, True)
+    e = d._name_infeasible(pr, "hinf", "clarabel", None)
+    assert isinstance(e, InfeasibleError) and e.field == "plant" and e.detail == "the synthesis LMIs are infeasible"
+    # mixed without a fixed bound: max_hinf is not among the names
+    e = d._name_infeasible(pr, "mixed", "clarabel", None)
+    assert e.field == "plant"
+
+
+def test_scaled_problem_channels_in_original_units() -> None:
+    # the normalised channels times their factors are the scaled plant's channels: the
+    # H-infinity norm of the main channel (open loop, stable) is main_f times the scaled one's
+    p = _osc_cross()
+    for scale, kind in ((True, "modal"), (False, "none")):
+        pr, S = d._scaled_problem(p, Constraints(min_damping=0.2), False, scale)
+        assert S.kind == kind and pr.S is S and pr.cons == Constraints(min_damping=0.2) and pr.output_feedback is False
+        w0 = S.omega0
+        for ch, f, (B, C, D) in ((pr.main, pr.main_f, (p.B1, p.C1, p.D11)),
+                                 (pr.cutting, pr.cutting_f, (p.cutting.Bw, p.cutting.Cz, p.cutting.Dzw)),
+                                 (pr.effort, pr.effort_f, (p.B1, np.zeros((1, 2)), np.zeros((1, 1))))):
+            As = pr.plant.A
+            # the scaled channel at s = j w w0 equals the original at j w, divided by f
+            for x in (0.0, 0.7, 3.0):
+                g = C @ np.linalg.solve(1j * x * np.eye(2) - p.A, B) + D
+                gs = ch.Cz @ np.linalg.solve(1j * x / w0 * np.eye(2) - As, ch.Bw) + ch.Dzw
+                assert np.allclose(gs * f, g, rtol=1e-9, atol=1e-12), (ch.name, x)
+    # no cutting channel: None and factor 1
+    q = _scalar()
+    pr, _ = d._scaled_problem(q, Constraints(), True, True)
+    assert pr.cutting is None and pr.cutting_f == 1.0 and pr.output_feedback is True
+    # D22 != 0: the scaled plant has D22 = 0 (the design is for y - D22 u)
+    pr, _ = d._scaled_problem(_of_scalar(0.4), Constraints(), True, True)
+    assert np.all(pr.plant.D22 == 0)
