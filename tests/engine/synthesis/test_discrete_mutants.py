@@ -726,3 +726,20 @@ def test_refusal_texts_in_full() -> None:
     with pytest.raises(InvalidParameterError) as e6:
         D.sampled_loop(sys2, _gain(2.0, 0.01), delay_samples=0)
     assert e6.value.detail == "the loop without delay is ill-posed (I - Dd Dyu singular)"
+
+
+@pytest.mark.parametrize("alpha", [1e12, 1e-12])
+def test_sampled_b_max_of_a_very_compliant_or_very_stiff_channel(alpha: float) -> None:
+    # y_t scaled by alpha (another length unit, or a much more compliant or stiffer structure): G_d -> alpha G_d,
+    # so b_max -> b_max / alpha; the noise floor and the modal/direct check are relative to max |G_d|
+    def loop_of(a: float) -> D.SampledLoop:
+        sys_ = StateSpace.from_arrays([[0.0, 1.0], [-1e4, -4.0]], [[0.0, 0.0], [1.0, 1.0]], [[0.0, 1.0], [a, 0.0]],
+                                      None, ["u", "w"], ["v", "y_t"])
+        dc = discretize(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[-5.0]], 1e-3, "zoh", None, ["v"],
+                        ["u"])
+        return D.sampled_loop(sys_, dc)
+
+    b1, w1 = _dense_b_max(loop_of(1.0))
+    sb = D.sampled_b_max(loop_of(alpha))
+    np.testing.assert_allclose(sb.b_max * alpha, b1, rtol=1e-7)
+    np.testing.assert_allclose(sb.chatter_frequency_rad_s, w1, rtol=1e-4)
