@@ -743,3 +743,16 @@ def test_sampled_b_max_of_a_very_compliant_or_very_stiff_channel(alpha: float) -
     sb = D.sampled_b_max(loop_of(alpha))
     np.testing.assert_allclose(sb.b_max * alpha, b1, rtol=1e-7)
     np.testing.assert_allclose(sb.chatter_frequency_rad_s, w1, rtol=1e-4)
+
+
+def test_sampled_b_max_of_a_pure_one_sample_delay() -> None:
+    # a deadbeat loop (its only pole at z = 0) with G_d(z) = 1/z: Re G_d = cos(omega T) >= -1, reached at
+    # Nyquist, so b_max = 1/2 there
+    T = 0.01
+    loop = D.SampledLoop(np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)), T,
+                         np.zeros(1, dtype=complex), 0.0, 1, {}, "y_t", "w")
+    sb = D.sampled_b_max(loop)
+    np.testing.assert_allclose(sb.b_max, 0.5, rtol=1e-12)
+    np.testing.assert_allclose(sb.chatter_frequency_rad_s, math.pi / T, rtol=1e-6)
+    assert sb.chatter_frequency_rad_s <= sb.nyquist_rad_s
+
