@@ -877,3 +877,18 @@ def test_scaled_problem_channels_in_original_units() -> None:
     # D22 != 0: the scaled plant has D22 = 0 (the design is for y - D22 u)
     pr, _ = d._scaled_problem(_of_scalar(0.4), Constraints(), True, True)
     assert np.all(pr.plant.D22 == 0)
+
+
+def test_cutting_metrics_with_feedthrough_and_units() -> None:
+    # a cutting output with a direct term, z_cut = x + 0.05 w, in N and mm: Re G shifted by 0.05
+    A = np.array([[0.0, 1.0], [-4.0, -0.4]])
+    p = plant_from_arrays(A, [[0.0], [1.0]], [[0.0], [1.0]], [[1.0, 0.0], [0.0, 0.0]], np.eye(2),
+                          [[0.05], [0.0]], [[0.0], [0.5]], None, cutting=(0, 0))
+    p = replace(p, units={"force": "N", "length": "mm"})
+    K = np.array([[-1.0, -0.5]])
+    Acl = p.A + p.B2 @ K
+    G = _freq(Acl, p.cutting.Bw, p.cutting.Cz, np.array([[0.05]]))[:, 0, 0].real
+    assert G.min() < 0
+    out = d.cutting_metrics(p, Controller.static(K))
+    assert out["b_max"] == pytest.approx(-1.0 / (2.0 * G.min()), rel=1e-6)
+    assert out["b_max_unit"] == "N/mm"
