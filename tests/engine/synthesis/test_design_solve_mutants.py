@@ -892,3 +892,11 @@ def test_cutting_metrics_with_feedthrough_and_units() -> None:
     out = d.cutting_metrics(p, Controller.static(K))
     assert out["b_max"] == pytest.approx(-1.0 / (2.0 * G.min()), rel=1e-6)
     assert out["b_max_unit"] == "N/mm"
+
+
+def test_mixed_with_constraints_infeasible_together_is_named() -> None:
+    # the mixed method's own H-infinity optimum (for its default bound) is already infeasible
+    with pytest.raises(InfeasibleError, match=r"each constraint is feasible alone, but together "
+                       r"\['min_decay_rate', 'max_control_gain'\] are infeasible") as e:
+        synthesize(_scalar(), "mixed", constraints={"min_decay_rate": 5.0, "max_control_gain": 1.0})
+    assert e.value.field == "constraints"
