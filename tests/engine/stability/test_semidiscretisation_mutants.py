@@ -576,9 +576,10 @@ def test_milling_chart_fields_grid_and_dict(monkeypatch: pytest.MonkeyPatch) -> 
         return starts[-1][1]
 
     monkeypatch.setattr(sd, "zero_order_start", spy)
-    chart = milling_chart(sys, setup, ("x", "F"), None, (100.0, 300.0), 5, 0.01, steps=6,
+    # the one mode as the normal (y) direction: the feed direction rigid
+    chart = milling_chart(sys, setup, None, ("x", "F"), (100.0, 300.0), 5, 0.01, steps=6,
                           grid_depths=[0.0, 1e-3])
-    assert starts[0][0][:4] == (sys, setup, ("x", "F"), None)
+    assert starts[0][0][:4] == (sys, setup, None, ("x", "F"))
     np.testing.assert_array_equal(starts[0][0][4], speeds)
     start, asym = starts[0][1]
     assert chart.zero_order_asymptote == asym and asym > 0
