@@ -387,3 +387,37 @@ def test_the_search_keeps_the_evaluation_budget(monkeypatch: pytest.MonkeyPatch,
     # the search runs on the scaled gain: theta with K = Su theta Tinv (Scaling.state_gain_back), from the start
     np.testing.assert_allclose(S.state_gain_back(rec["x0"].reshape(1, 2)), K0, rtol=1e-12, atol=1e-12)
 
+
+
+# --- the certificate is a lower bound ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("zeta", "d11", "scaled"), [(0.01, 0.0024, True), (1e-4, 0.0, True), (1e-4, 0.0, False)])
+def test_certificate_never_exceeds_the_true_b_max(zeta: float, d11: float, scaled: bool) -> None:
+    # b >= 1 / eta* is certified: the strict LMI (<< -1e-9 I) errs on the safe side, the certificate is
+    # never above the true b_max (here within 1e-4 below it). The channels: a 1 % mode with a feedthrough
+    # that leaves min Re g at 3 % of its value without it, and a 0.01 % mode (b_max = 1 / (2 max(-Re g)))
+    A = np.array([[0.0, 1.0], [-1e4, -200.0 * zeta]])
+    p = plant_from_arrays(A, B, B, np.array([[1.0, 0.0]]), np.eye(2), D11=[[d11]], cutting=(0, 0))
+    true = -1.0 / (2.0 * _min_re(A, B, np.array([[1.0, 0.0]]), d11))
+    S = choose_scaling(p) if scaled else identity_scaling(p)
+    b = bmax.certify_fixed_gain(p, S, np.zeros((1, 2)), 0.0, "clarabel")
+    assert b <= true * (1 + 1e-7)  # 1e-7: the reference's own accuracy
+    assert b >= true * (1 - 1e-4)
+
+
+def test_an_undamped_loop_is_not_stable(monkeypatch: pytest.MonkeyPatch) -> None:
+    # k2 = +2 cancels the damping: poles at +-100 j, not asymptotically stable (b_max 0, effort unbounded).
+    # With a pole region that only an undamped loop (Re within 1e-10 of the axis, the eigenvalues' rounding
+    # level is eps ||A|| = 2e-12) or an unstable one meets, no gain qualifies: refused, even from that start.
+    monkeypatch.setattr(bmax, "REFINE_MAX_EVAL", 30)
+    K0 = np.array([[0.0, 2.0]])
+    lam = np.linalg.eigvals(A0 + B @ K0)
+    assert np.max(np.abs(lam.real)) <= 1e-12
+
+    def undamped_only(poles: np.ndarray) -> float:
+        return 0.0 if np.max(poles.real) >= -1e-10 else 1.0
+
+    p = _plant()
+    with pytest.raises(InfeasibleError):
+        bmax.refine_state_gain(p, choose_scaling(p), [K0], None, None, undamped_only)
