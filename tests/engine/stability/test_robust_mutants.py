@@ -12,8 +12,11 @@ ratio; the sweep's indexing against numpy.unravel_index.
 from __future__ import annotations
 
 import copy
+import functools
+import json
 import math
 import pickle
+import warnings
 
 import numpy as np
 import pytest
@@ -53,7 +56,13 @@ def reference(desc: RigDescription, values: dict | None = None, output: str = "y
     """b_max of build_rig's model (the engine's generic routine), the independent reference."""
     if values:
         desc = with_parameters(desc, values)
-    return b_max(build_rig(desc).model, output, input)
+    return _reference(json.dumps(desc.to_dict(), sort_keys=True), output, input)
+
+
+@functools.cache
+def _reference(doc: str, output: str, input: str):
+    """(Cached: it runs nothing of robust.py, so a mutant cannot change it.)"""
+    return b_max(build_rig(RigDescription.from_dict(json.loads(doc))).model, output, input)
 
 
 def ref_uniforms(n_params: int, start: int, stop: int, seed: int, total: int | None = None) -> np.ndarray:
@@ -273,11 +282,13 @@ def test_evaluate_statuses():
 
 def test_unstable_reason_counts_the_poles():
     desc = small()
-    for kp in (0.0, 5.0e3):
+    for kp in (0.0, 5.0e3, 8140.0):
         r = RigSampler(desc, ("actuators[0].kp_N_per_m",)).evaluate([kp])
         poles = np.linalg.eigvals(build_rig(with_parameters(desc, {"actuators[0].kp_N_per_m": kp})).model.A)
         n = int(np.sum(poles.real >= 0))
         assert n >= 1
+        if kp == 8140.0:  # just unstable: the growth rate is below 1/s
+            assert 0.1 < poles.real.max() < 1.0
         assert (r.b_max, r.chatter_frequency_rad_s, r.status) == (0.0, 0.0, "unstable")
         assert r.reason == f"{n} closed-loop pole(s) with Re >= 0"
     # just stable (k_p slightly above k_s): a b_max, not unstable
@@ -347,12 +358,39 @@ def swapped_order(d):
 def test_channel_b_max_equals_the_generic_b_max(change, output, input):
     desc = RigDescription.from_dict(doc_with(change))
     sampler = RigSampler(desc, ("actuators[1].tau_D_s",), output=output, input=input)
-    got = sampler.evaluate(sampler.nominal_values())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no solver warnings (unknown options, ...) on the way
+        got = sampler.evaluate(sampler.nominal_values())
     ref = reference(desc, output=output, input=input)
     assert got.status == "ok" and got.reason == ""
     assert got.b_max == pytest.approx(ref.b_max, rel=1e-9)
     assert got.chatter_frequency_rad_s == pytest.approx(ref.chatter_frequency_rad_s, rel=1e-6)
     assert nominal_b_max(sampler) == got
+
+
+@pytest.mark.parametrize("kd", [0.5, 30.0])
+def test_channel_b_max_of_a_lightly_damped_rig(kd):
+    """zeta = 1e-4 on every structural mode: the minimum of Re G is a spike a few 1e-4 wide,
+    found only on the grid points placed at the closed-loop poles."""
+    desc = small(damping={"type": "modal", "modes": [], "other_zeta": 1e-4})
+    got = RigSampler(desc, ("actuators[0].kd_Ns_per_m",)).evaluate([kd])
+    ref = reference(desc, {"actuators[0].kd_Ns_per_m": kd})
+    assert got.status == "ok"
+    assert got.b_max == pytest.approx(ref.b_max, rel=1e-9)
+    assert got.chatter_frequency_rad_s == pytest.approx(ref.chatter_frequency_rad_s, rel=1e-6)
+
+
+def test_channel_b_max_picks_the_deepest_of_several_minima():
+    """Base modes damped 5 %, the others 1 %: the velocity channel dy_t/u has two negative
+    lobes of Re G, and the deeper is not the first one refined."""
+    desc = small(damping={"type": "modal", "modes": [{"mode": 1, "zeta": 0.05}, {"mode": 2, "zeta": 0.05}],
+                          "other_zeta": 0.01})
+    for kd in (5.0, 30.0):
+        got = RigSampler(desc, ("actuators[0].kd_Ns_per_m",), "dy_t", "u").evaluate([kd])
+        ref = reference(desc, {"actuators[0].kd_Ns_per_m": kd}, "dy_t", "u")
+        assert len(ref.local_minima_rad_s) >= 2
+        assert got.b_max == pytest.approx(ref.b_max, rel=1e-9)
+        assert got.chatter_frequency_rad_s == pytest.approx(ref.chatter_frequency_rad_s, rel=1e-6)
 
 
 def test_channel_b_max_against_a_dense_frequency_scan():
@@ -502,6 +540,9 @@ def test_summarise_against_numpy_statistics():
     assert out["probability_below"] == pytest.approx(np.sum(y < 80.0) / y.size, rel=1e-12)
     assert 0 < out["probability_below"] < 1
     assert out["depth_limit"] == 80.0
+    # "below" is strict: a sample exactly at the limit is not below it
+    at = [SampleResult(80.0, 1.0, "ok"), SampleResult(81.0, 1.0, "ok"), SampleResult(79.0, 1.0, "ok")]
+    assert summarise(problem(3, depth_limit=80.0), at, 80.0, "N/m")["probability_below"] == pytest.approx(1 / 3)
 
 
 def test_summarise_without_failures_and_many_samples():
@@ -543,7 +584,8 @@ def test_summarise_constant_b_max_or_parameter_gives_no_correlation():
     prob = RobustProblem(sampler, (Distribution("normal", 2.1e11, 1e9), Distribution("uniform", low=30.0, high=30.0)),
                          samples=n, seed=1)
     vals = prob.values(0, n)
-    res = [SampleResult(float(v[0] / 1e9), 1.0, "ok") for v in vals]
+    res = [SampleResult(float(v[0] / 1e11), 1.0, "ok") for v in vals]  # a b_max range well below 1
+    assert 0 < np.ptp([r.b_max for r in res]) < 0.1
     sens = summarise(prob, res, 1.0, "N/m")["sensitivity"]
     assert sens["actuators[0].kd_Ns_per_m"] == {"spearman": None, "variance_share": None}
     assert sens["materials.steel.E_Pa"]["spearman"] == pytest.approx(1.0)
@@ -571,10 +613,12 @@ def test_samples_table_lists_every_sample():
 # --------------------------------------------------------------------------- first-order share
 
 
-@pytest.mark.parametrize(("n", "bins"), [(64, 4), (400, 10), (36, 3), (4, 2), (3600, 30)])
-def test_first_order_share_equals_the_binned_variance_ratio(n, bins):
+@pytest.mark.parametrize(("n", "bins", "ties"), [(64, 4, False), (400, 10, False), (36, 3, False), (4, 2, False),
+                                                 (3600, 30, False), (100, 5, True), (400, 10, True)])
+def test_first_order_share_equals_the_binned_variance_ratio(n, bins, ties):
+    """Ties in x keep the sample order (a stable sort), as the reference's lexsort does."""
     rng = np.random.default_rng(n)
-    x = rng.uniform(size=n)
+    x = rng.integers(0, 3, size=n).astype(float) if ties else rng.uniform(size=n)
     y = np.sin(3 * x) + 0.3 * rng.normal(size=n)
     # the default: sqrt(n)/2 equal-count bins (at least two)
     assert first_order_share(x, y) == pytest.approx(hand_share(x, y, bins), rel=1e-12)
@@ -627,7 +671,8 @@ def test_sweep_shape_points_and_refusals():
     one = SweepProblem(sweep_sampler(1), ((4.0,),), "tool_damping")
     assert one.shape == (1,) and one.size == 1 and one.point(0) == [4.0]
     s2 = sweep_sampler(2)
-    refused(lambda: SweepProblem(s2, ((1.0,),)), "axes", "one to three parameters")
+    e = refused(lambda: SweepProblem(s2, ((1.0,),)), "axes")
+    assert str(e) == "a sweep takes one to three parameters, each with its values"
     refused(lambda: SweepProblem(s2, ((1.0,), (2.0,), (3.0,))), "axes")
     refused(lambda: SweepProblem(RigSampler(small(), ()), ()), "axes")
     four = RigSampler(small(), ("actuators[0].kd_Ns_per_m", "actuators[0].kp_N_per_m", "materials.al.E_Pa",
