@@ -181,7 +181,7 @@ def test_closed_loop_of_a_dynamic_controller_with_a_direct_term_against_python_c
     # I - Dk D_yu singular (Dk = 4 against D_yu = 0.25): refused with the reason, no number
     spec = ControllerSpec.from_dict({"K": [[4.0]], "inputs": ["y2"], "outputs": ["u2"]})
     got = one({"kind": "stable"}, Subject(sys, controller=spec))
-    assert not got["passed"] and got["detail"].startswith("could not be computed: the loop is ill-posed")
+    assert not got["passed"] and got["detail"] == "could not be computed: the loop is ill-posed: I - Dk D_yu is singular"
 
 
 # --------------------------------------------------------------------------- fit
