@@ -383,6 +383,21 @@ def test_regula_falsi_hits_a_linear_crossing(known: KnownCrossing) -> None:
     assert 0 < known.a_c[200.0] - lim.depth_limit[0] <= 0.01 * known.a_c[200.0] * 1.0001
 
 
+def test_a_radius_of_exactly_one_is_not_stable(monkeypatch: pytest.MonkeyPatch) -> None:
+    # the limit is where rho reaches 1: a depth with rho = 1 is on the unstable side. rho = a:
+    # from 0.5 by a factor 4 the bracket is [0.5, 2] and the secant lands on 1.0 exactly
+    fake = KnownCrossing(2, {5000.0: 1.0}, {5000.0: -1.0 + 0j})
+    monkeypatch.setattr(_Batch, "critical", lambda batch, depth: fake(batch, depth))
+    setup = MillingSetup(2, 1e8, 0.3, 0.5, "down")
+    lim = depth_limits(slow_plant(), setup, [5000.0], depth_rtol=0.01, start_depth=0.5, steps=4, factor=4.0)
+    assert fake.trials(5000.0)[:3] == [0.5, 2.0, 1.0]
+    assert lim.depth_limit[0] < 1.0 and lim.critical_multiplier[0] == -1.0
+    # starting on the boundary: it is unstable, the next trial is below
+    fake.calls.clear()
+    depth_limits(slow_plant(), setup, [5000.0], depth_rtol=0.01, start_depth=1.0, steps=4, factor=4.0)
+    assert fake.trials(5000.0)[:2] == [1.0, 0.25]
+
+
 def test_curved_multiplier_converges_like_bisection(known: KnownCrossing) -> None:
     # rho = (a / a_c)^12: regula falsi alone creeps from the stable end (2 % of the width a
     # step, ~300 steps to 1e-3); the bisection steps halve the bracket: about 2 log2(w0 / (rtol a_c))
@@ -448,6 +463,11 @@ def test_depth_limits_accepts_its_bounds(known: KnownCrossing) -> None:
         rtol = kw.get("depth_rtol", 0.005)
         assert 0 < known.a_c[40.0] - lim.depth_limit[0] <= rtol * known.a_c[40.0] * 1.0001
     assert depth_limits(plant, setup, [0.5], start_depth=1e-3, steps=4).depth_limit[0] < known.a_c[40.0]
+    # an integer start depth is a depth like any other
+    depth_limits(plant, setup, [300.0], start_depth=1, steps=4)
+    trials = known.trials(300.0)
+    j = math.ceil(math.log(1.0 / known.a_c[300.0]) / math.log(1.5))
+    np.testing.assert_allclose(trials[:j + 1], [1.5**-i for i in range(j + 1)], rtol=1e-14)
     # the default start depth is 1 length unit: 1 / 1.5^j down to the boundary
     depth_limits(plant, setup, [90.0], steps=4)
     trials = known.trials(90.0)
