@@ -389,15 +389,6 @@ def _closed_loop_poles(chk: CheckSpec, s: Subject) -> np.ndarray:
     return eigvals(A)
 
 
-def _cutting_channel(s: Subject) -> tuple[str, str]:
-    """y_t/w when the model has it, else its first output and first non-control input."""
-    assert s.controller is not None
-    out = "y_t" if "y_t" in s.model.outputs else s.model.outputs[0]
-    others = [i for i in s.model.inputs if i not in s.controller.outputs]
-    inp = "w" if "w" in others else (others[0] if others else s.model.inputs[0])
-    return out, inp
-
-
 def _check_fit(chk: CheckSpec, s: Subject) -> tuple[bool, Any, Any, str | None, str, dict[str, Any]]:
     from app.engine.identification.compare import compare
 

@@ -142,8 +142,8 @@ def test_stable_with_a_controller_reports_the_closed_loop() -> None:
                              f"with the controller: largest Re p = {ev['closed_loop_max_real_part']:.6g} 1/s")
 
 
-def test_the_cutting_channel_of_a_model_without_y_t_and_w() -> None:
-    # one output (measured) and a control input only: the closed loop is still formed
+def test_stable_check_of_a_model_without_y_t_and_w() -> None:
+    # no y_t or w: the closed loop needs no cutting channel, it is formed on the named channels
     sys = StateSpace.from_arrays([[-1.0]], [[1.0, 1.0]], [[1.0]], None, ["u", "f"], ["y"])
     spec = ControllerSpec.from_dict({"K": [[-3.0]], "inputs": ["y"], "outputs": ["u"]})
     got = one({"kind": "stable"}, Subject(sys, controller=spec))
