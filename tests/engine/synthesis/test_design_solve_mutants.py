@@ -672,6 +672,7 @@ def test_bmax_state_feedback_verified_by_a_scan() -> None:
     x = r.extra["bmax"]
     assert x["starts"] == 2 and 0 < x["lmi_optimum_b"] <= bm * (1 + 1e-6)
     assert set(x) == {"lmi_optimum_b", "starts", "note"}
+    assert x["note"] == "LMI start refined on the true b_max; bound certified with the gain fixed"
     assert set(r.to_dict()["bmax"]) == set(x)
 
 
@@ -725,7 +726,10 @@ def _ver(method: str, cons: Constraints, bound: float, optimum: float, K: Any = 
     p = _scalar() if p is None else p
     from app.engine.synthesis.scaling import identity_scaling
 
-    return d._verify(p, Controller.static(K), method, cons, bound, optimum, K, identity_scaling(p), lyap_active)
+    if lyap_active:
+        return d._verify(p, Controller.static(K), method, cons, bound, optimum, K, identity_scaling(p), True)
+    # the default: the Lyapunov bound not active
+    return d._verify(p, Controller.static(K), method, cons, bound, optimum, K, identity_scaling(p))
 
 
 def test_verify_values_of_a_known_loop() -> None:
@@ -900,3 +904,13 @@ def test_mixed_with_constraints_infeasible_together_is_named() -> None:
                        r"\['min_decay_rate', 'max_control_gain'\] are infeasible") as e:
         synthesize(_scalar(), "mixed", constraints={"min_decay_rate": 5.0, "max_control_gain": 1.0})
     assert e.value.field == "constraints"
+
+
+def test_verify_peak_at_infinite_frequency() -> None:
+    # z1 = x - 3 w: |T(j w)| rises from sqrt(2.6^2 + 0.8^2) at DC to 3 at infinite frequency
+    p = plant_from_arrays([[-1.0]], [[2.0]], [[1.0]], [[1.0], [0.0]], [[1.0]], [[-3.0], [0.0]], [[0.0], [0.5]], None)
+    checks, _, metrics, achieved = _ver("hinf", Constraints(), 3.5, 0.0, p=p)
+    assert achieved == pytest.approx(3.0, rel=1e-7) and metrics["hinf"] == achieved
+    assert metrics["hinf_peak_frequency_rad_s"] is None
+    assert metrics["h2"] == float("inf")  # a feedthrough: no finite H2 norm
+    assert checks[1].ok
