@@ -118,6 +118,11 @@ def test_ppf_equals_scipy_with_the_ends_clipped(doc, ref):
     # 0 and 1 are the nearest probabilities inside (0, 1); the list and 2-D input work alike
     assert d.ppf([0.0])[0] == got[2] and d.ppf(1.0) == got[-2]
     np.testing.assert_array_equal(d.ppf(U.reshape(3, 4)), got.reshape(3, 4))
+    # single-precision probabilities are taken as the doubles they are (the quantiles in double)
+    u32 = U.astype(np.float32)
+    got32 = d.ppf(u32)
+    assert got32.dtype == np.float64 and np.all(np.isfinite(got32))
+    np.testing.assert_allclose(got32, ref.ppf(np.clip(u32.astype(float), EDGE, 1.0 - EDGE)), rtol=1e-12, atol=0)
     if doc["dist"] == "lognormal":  # the parameters are the mean and std of the quantity itself
         assert ref.mean() == pytest.approx(doc["mean"], rel=1e-12)
         assert ref.std() == pytest.approx(doc["std"], rel=1e-12)
