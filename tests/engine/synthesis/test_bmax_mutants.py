@@ -395,7 +395,8 @@ def test_the_search_keeps_the_evaluation_budget(monkeypatch: pytest.MonkeyPatch,
 @pytest.mark.parametrize(("zeta", "d11", "scaled"), [(0.01, 0.0024, True), (1e-4, 0.0, True), (1e-4, 0.0, False)])
 def test_certificate_never_exceeds_the_true_b_max(zeta: float, d11: float, scaled: bool) -> None:
     # b >= 1 / eta* is certified: the strict LMI (<< -1e-9 I) errs on the safe side, the certificate is
-    # never above the true b_max (here within 1e-4 below it). The channels: a 1 % mode with a feedthrough
+    # not above the true b_max (here 2e-6 to 5e-6 below it; elsewhere the solver's accuracy, about 5e-7,
+    # can outweigh the margin: the back-off covers that). The channels: a 1 % mode with a feedthrough
     # that leaves min Re g at 3 % of its value without it, and a 0.01 % mode (b_max = 1 / (2 max(-Re g)))
     A = np.array([[0.0, 1.0], [-1e4, -200.0 * zeta]])
     p = plant_from_arrays(A, B, B, np.array([[1.0, 0.0]]), np.eye(2), D11=[[d11]], cutting=(0, 0))
@@ -421,3 +422,13 @@ def test_an_undamped_loop_is_not_stable(monkeypatch: pytest.MonkeyPatch) -> None
     p = _plant()
     with pytest.raises(InfeasibleError):
         bmax.refine_state_gain(p, choose_scaling(p), [K0], None, None, undamped_only)
+
+
+@pytest.mark.parametrize("scaled", [True, False])
+def test_certificate_of_the_two_mode_two_input_loop(scaled: bool) -> None:
+    # four states, two inputs: the certificate of a fixed gain is the closed loop's b_max (dense scan)
+    p = plant_from_arrays(_A2, _B1, _B2, _CZ, np.eye(4), cutting=(0, 0))
+    K = np.array([[-50.0, -6.0, 0.0, 0.0], [0.0, 0.0, 100.0, -9.0]])
+    S = choose_scaling(p) if scaled else identity_scaling(p)
+    want = -1.0 / (2.0 * _min_re(_A2 + _B2 @ K, _B1, _CZ))
+    np.testing.assert_allclose(bmax.certify_fixed_gain(p, S, K, 0.0, "clarabel"), want, rtol=1e-5)
