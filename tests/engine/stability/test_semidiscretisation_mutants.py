@@ -479,11 +479,11 @@ def test_depth_limits_accepts_its_bounds(known: KnownCrossing) -> None:
 
 
 def test_spectral_radius_grid_is_the_hand_built_map() -> None:
-    # f_max = 10 Hz, 2 teeth: 24 x tau x 10 = 48 at 150 rpm (25 would need 56), 42.4 at 170
-    # (48 both), 18 at 400 (the minimum 40; 41 would need 48)
+    # f_max = 10 Hz, 2 teeth: 24 x tau x 10 = 46.5 at 155 rpm (48; 25 would need 56), 42.4 at
+    # 170 (48 both), 18 at 400 (the minimum 40; 41 would need 48)
     plant = slow_plant()
     setup = MillingSetup(2, 1e4, 0.3, 0.4, "up")
-    speeds = np.array([150.0, 400.0, 170.0])
+    speeds = np.array([155.0, 400.0, 170.0])
     depths = np.array([0.0, 0.05, 0.3])
     rho = spectral_radius(plant, setup, speeds, depths)
     assert rho.shape == (3, 3)
@@ -497,6 +497,10 @@ def test_spectral_radius_grid_is_the_hand_built_map() -> None:
     # with the steps given
     got = spectral_radius(plant, setup, [170.0], [0.3], steps=12)
     _, full = reduced_reference(plant, sd.step_force_matrices(setup, 12, ("x",)), 0.3, 30.0 / 170.0)
+    assert got[0, 0] == pytest.approx(np.abs(np.linalg.eigvals(full)).max(), rel=1e-8)
+    # other steps per vibration and minimum: 10 x tau x 10 = 7.5 -> at least 21 -> 24 steps
+    got = spectral_radius(plant, setup, [400.0], [0.3], steps_per_vibration=10.0, min_steps=21)
+    _, full = reduced_reference(plant, sd.step_force_matrices(setup, 24, ("x",)), 0.3, 30.0 / 400.0)
     assert got[0, 0] == pytest.approx(np.abs(np.linalg.eigvals(full)).max(), rel=1e-8)
     # depth 0 and below 1 length unit are valid; a negative or non-finite depth is not
     assert spectral_radius(plant, setup, 170.0, 0.0, steps=4).shape == (1, 1)
