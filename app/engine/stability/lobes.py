@@ -124,12 +124,12 @@ def _branches(omega: FloatArray, mu: npt.NDArray[np.complex128], depth_scale: fl
     """Split omega into runs with Re mu > 0; depth = depth_scale / Re mu there.
 
     Each run is extended to the zero crossings of Re mu on either side (located by linear
-    interpolation of mu between the last grid point outside and the first inside, where the
-    depth is infinite and epsilon is 0 modulo 2 pi). Without them the sliver of chatter
-    frequencies between a resonance's zero crossing and the first grid point past it is
-    lost: there epsilon sweeps fastest, and a lobe whose crossing falls in it disappears
-    from the envelope (on the seed rig at the lowest K_D the envelope read 12-22 times too
-    high at some speeds on the 41-points-per-mode grid of the K_D sweep).
+    interpolation of Re mu between the last grid point outside and the first inside), where
+    the depth is infinite and epsilon = pi + 2 (+-pi / 2) = 0 modulo 2 pi. Without them the
+    sliver of chatter frequencies between a resonance's zero crossing and the first grid
+    point past it is lost: there epsilon sweeps fastest, and a lobe whose crossing falls in
+    it disappears from the envelope (on the seed rig at the lowest K_D the envelope read
+    12-22 times too high at some speeds on the 41-points-per-mode grid of the K_D sweep).
     """
     pos = mu.real > 0
     out: list[_Branch] = []
@@ -142,35 +142,28 @@ def _branches(omega: FloatArray, mu: npt.NDArray[np.complex128], depth_scale: fl
         j = i
         while j + 1 < n and pos[j + 1]:
             j += 1
-        w_run, m_run = omega[i:j + 1], mu[i:j + 1]
+        w_run = omega[i:j + 1]
+        q = mu.real[i:j + 1] / depth_scale
+        eps = np.mod(np.pi + 2.0 * np.angle(mu[i:j + 1]), 2 * np.pi)
         if i > 0:
-            w_run, m_run = _with_zero_crossing(omega[i - 1], mu[i - 1], w_run, m_run, first=True)
+            w0 = _zero_crossing(omega[i - 1], mu.real[i - 1], omega[i], mu.real[i])
+            if w0 < w_run[0]:
+                w_run, q, eps = np.r_[w0, w_run], np.r_[0.0, q], np.r_[0.0, eps]
         if j + 1 < n:
-            w_run, m_run = _with_zero_crossing(omega[j + 1], mu[j + 1], w_run, m_run, first=False)
+            w0 = _zero_crossing(omega[j + 1], mu.real[j + 1], omega[j], mu.real[j])
+            if w0 > w_run[-1]:
+                w_run, q, eps = np.r_[w_run, w0], np.r_[q, 0.0], np.r_[eps, 0.0]
         if w_run.size > 1:
-            q = m_run.real / depth_scale
-            with np.errstate(divide="ignore"):
-                depth = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), np.inf)
-            eps = np.mod(np.pi + 2.0 * np.angle(m_run), 2 * np.pi)
+            depth = np.divide(1.0, q, out=np.full(q.shape, np.inf), where=q > 0)
             out.append(_Branch(w_run, depth, eps, np.unwrap(eps, period=2 * np.pi), q))
         i = j + 1
     return out
 
 
-def _with_zero_crossing(w_out: float, m_out: complex, w_run: FloatArray, m_run: npt.NDArray[np.complex128],
-                        first: bool) -> tuple[FloatArray, npt.NDArray[np.complex128]]:
-    """``w_run``/``m_run`` with the zero of Re mu between ``w_out`` (Re mu <= 0) and the
-    run's first (``first``) or last point prepended or appended (Re mu exactly 0 there)."""
-    k = 0 if first else -1
-    r_out, r_in = float(m_out.real), float(m_run[k].real)
-    t = r_out / (r_out - r_in)  # in [0, 1): r_out <= 0 < r_in
-    w0 = w_out + t * (float(w_run[k]) - w_out)
-    m0 = complex(0.0, m_out.imag + t * (m_run[k].imag - m_out.imag))
-    if w0 == w_run[k]:
-        return w_run, m_run
-    if first:
-        return np.concatenate([[w0], w_run]), np.concatenate([[m0], m_run])
-    return np.concatenate([w_run, [w0]]), np.concatenate([m_run, [m0]])
+def _zero_crossing(w_out: float, re_out: float, w_in: float, re_in: float) -> float:
+    """The zero of Re mu, linear between ``w_out`` (Re mu <= 0) and ``w_in`` (Re mu > 0)."""
+    t = re_out / (re_out - re_in)  # in [0, 1)
+    return float(w_out + t * (w_in - w_out))
 
 
 def _check_speed_range(spindle_speed_rpm: tuple[float, float] | None) -> tuple[float, float] | None:
@@ -319,9 +312,7 @@ def boundary_at(speed_rpm: npt.ArrayLike, branches: list[_Branch], teeth: int) -
         for target in (np.maximum(f0, f1), np.minimum(f0, f1) + 1.0):
             t = np.clip((target - h0) / np.where(h1 != h0, h1 - h0, 1.0), 0.0, 1.0)
             q = br.inverse_depth[fi] + t * (br.inverse_depth[fi + 1] - br.inverse_depth[fi])
-            with np.errstate(divide="ignore"):
-                d = np.where(q > 0, 1.0 / np.where(q > 0, q, 1.0), np.inf)
-            np.minimum.at(out, si, d)
+            np.minimum.at(out, si, np.divide(1.0, q, out=np.full(q.shape, np.inf), where=q > 0))
     return out
 
 

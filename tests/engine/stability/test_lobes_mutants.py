@@ -18,7 +18,13 @@ import pytest
 from app.engine.core.errors import InvalidParameterError, NonFiniteError, UnstableModelError
 from app.engine.core.statespace import StateSpace
 from app.engine.stability.bmax import check_stable
-from app.engine.stability.lobes import MAX_LOBES, lobes_from_mu, turning_grid, turning_lobes
+from app.engine.stability.lobes import (
+    MAX_LOBES,
+    _branches,
+    lobes_from_mu,
+    turning_grid,
+    turning_lobes,
+)
 
 # the synthetic branch: omega in [100, 200] rad/s on 11 points (steps of 0.5 rad in epsilon)
 W = np.linspace(100.0, 200.0, 11)
@@ -194,6 +200,52 @@ def test_asymptote_from_runs_of_positive_real_part(re: list[float]) -> None:
     mu = r * (1.0 + 0.2j)
     d = lobes_from_mu(w, mu, DEPTH_SCALE, spindle_speed_rpm=(100.0, 2000.0))
     assert d.asymptote == pytest.approx(runs_asymptote(r), rel=1e-12)
+
+
+def eps_code(mu: np.ndarray) -> np.ndarray:
+    return np.mod(np.pi + 2.0 * np.angle(mu), 2 * np.pi)
+
+
+def test_runs_are_extended_to_the_zero_crossings_of_re_mu() -> None:
+    """Each run of Re mu > 0 gets the zeros of the straight line through the samples on either
+    side of its ends: there the depth is infinite, 1 / depth is 0 and epsilon = pi + 2 (+-pi / 2)
+    = 0 modulo 2 pi (Im mu of either sign)."""
+    w = np.array([10.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0])
+    re = np.array([-1.0, -0.5, 1.5, 2.0, 1.0, -3.0, -1.0, -2.0])
+    mu = re + 1j * np.array([-1.0, -2.0, -3.0, -1.0, 2.0, 1.0, 1.0, 1.0])
+    (br,) = _branches(w, mu, DEPTH_SCALE)
+    # 11 + 0.5 / (0.5 + 1.5) and 14 + 1 / (1 + 3)
+    np.testing.assert_allclose(br.omega_rad_s, [11.25, 12.0, 13.0, 14.0, 14.25], rtol=1e-15)
+    np.testing.assert_allclose(br.inverse_depth, [0.0, 3.0, 4.0, 2.0, 0.0], rtol=1e-15)
+    np.testing.assert_array_equal(br.depth, [np.inf, DEPTH_SCALE / 1.5, DEPTH_SCALE / 2.0, DEPTH_SCALE / 1.0, np.inf])
+    np.testing.assert_allclose(br.phase_rad, np.r_[0.0, eps_code(mu[2:5]), 0.0], rtol=1e-15, atol=1e-15)
+    steps = np.diff(br.phase_unwrapped_rad)
+    assert np.all(np.abs(steps) <= np.pi)  # continuous along omega
+    np.testing.assert_allclose(np.exp(1j * br.phase_unwrapped_rad), np.exp(1j * br.phase_rad), atol=1e-12)
+
+
+@pytest.mark.parametrize(("re", "omega"), [
+    ([-1.0, 1.0, 3.0, -1.0], [0.5, 1.0, 2.0, 2.75]),   # a run from index 1 to n - 2: both ends extended
+    ([1.0, 3.0], [0.0, 1.0]),                          # a run over the whole grid: nothing to extend
+    ([2.0, 1.0, -1.0], [0.0, 1.0, 1.5]),               # from the first grid point
+    ([-3.0, 1.0, 2.0], [0.75, 1.0, 2.0]),              # to the last grid point
+])
+def test_zero_crossings_at_either_end_of_the_grid(re: list[float], omega: list[float]) -> None:
+    w = np.arange(len(re), dtype=float)
+    (br,) = _branches(w, np.asarray(re) + 1j, DEPTH_SCALE)
+    np.testing.assert_allclose(br.omega_rad_s, omega, rtol=1e-15)
+
+
+def test_a_sample_with_re_mu_exactly_zero_ends_both_runs_at_it() -> None:
+    # Re mu > 0 defines a run: the sample at 0 is the zero crossing of both, not a member
+    w = np.array([1.0, 2.0, 3.0])
+    brs = _branches(w, np.array([1.0, 0.0, 2.0]) - 1j, DEPTH_SCALE)
+    assert [b.omega_rad_s.tolist() for b in brs] == [[1.0, 2.0], [2.0, 3.0]]
+
+
+def test_a_lone_sample_without_neighbours_is_no_branch() -> None:
+    # one frequency gives no phase slope, so no crossing can be located
+    assert _branches(np.array([5.0]), np.array([1.0 - 1j]), DEPTH_SCALE) == []
 
 
 # -- refusals and their boundaries -------------------------------------------------------------
