@@ -78,10 +78,12 @@ def ref_uniforms(n_params: int, start: int, stop: int, seed: int, total: int | N
     return u
 
 
-def refused(fn, field: str, *words: str) -> InvalidParameterError:
+def refused(fn, field: str, *words: str, exact: str | None = None) -> InvalidParameterError:
     with pytest.raises(InvalidParameterError) as e:
         fn()
     assert e.value.field == field, (e.value.field, field)
+    if exact is not None:
+        assert str(e.value) == exact, str(e.value)
     for w in words:
         assert w in str(e.value), (w, str(e.value))
     return e.value
@@ -226,9 +228,10 @@ def test_latin_hypercube_follows_the_documented_construction():
 def test_uniform_refusals():
     refused(lambda: sample_uniforms(2, 0, 3, 1, "sobol"), "sampling", "sampling must be one of",
             "'random'", "'latin_hypercube'")
-    refused(lambda: sample_uniforms(2, 0, 3, -1), "seed", "seed must be >= 0")
-    refused(lambda: sample_uniforms(2, 0, 3, 1, "latin_hypercube"), "samples", "needs the total sample count")
-    refused(lambda: sample_uniforms(2, 0, 3, 1, "latin_hypercube", total=2), "samples", "total sample count")
+    refused(lambda: sample_uniforms(2, 0, 3, -1), "seed", exact="seed must be >= 0")
+    lhs = "Latin hypercube sampling needs the total sample count"
+    refused(lambda: sample_uniforms(2, 0, 3, 1, "latin_hypercube"), "samples", exact=lhs)
+    refused(lambda: sample_uniforms(2, 0, 3, 1, "latin_hypercube", total=2), "samples", exact=lhs)
 
 
 # --------------------------------------------------------------------------- the rig sampler
@@ -456,16 +459,16 @@ def test_run_chunk_evaluates_each_sample():
 def test_problem_refusals_name_the_field():
     sampler = RigSampler(small(), ("actuators[0].kd_Ns_per_m",))
     d = (Distribution("normal", 30.0, 1.0),)
-    refused(lambda: RobustProblem(sampler, d * 2, 10, 0), "parameters", "one distribution per parameter path")
+    refused(lambda: RobustProblem(sampler, d * 2, 10, 0), "parameters", exact="one distribution per parameter path")
     refused(lambda: RobustProblem(sampler, (), 10, 0), "parameters", "one distribution")
     refused(lambda: RobustProblem(RigSampler(small(), ()), (), 10, 0), "parameters",
-            "at least one uncertain parameter")
-    refused(lambda: RobustProblem(sampler, d, 1, 0), "samples", "samples must be at least 2")
+            exact="at least one uncertain parameter is needed")
+    refused(lambda: RobustProblem(sampler, d, 1, 0), "samples", exact="samples must be at least 2")
     refused(lambda: RobustProblem(sampler, d, 10, 0, "sobol"), "sampling", "sampling must be one of",
             "'latin_hypercube'")
     for bad in (0.0, -1.0, math.inf, math.nan):
         refused(lambda bad=bad: RobustProblem(sampler, d, 10, 0, depth_limit=bad), "depth_limit",
-                "depth_limit must be finite and > 0")
+                exact="depth_limit must be finite and > 0")
     ok = RobustProblem(sampler, d, 2, 0, "latin_hypercube", depth_limit=1e-300)
     assert (ok.samples, ok.sampling, ok.depth_limit) == (2, "latin_hypercube", 1e-300)
 
@@ -683,7 +686,7 @@ def test_sweep_shape_points_and_refusals():
     four = RigSampler(small(), ("actuators[0].kd_Ns_per_m", "actuators[0].kp_N_per_m", "materials.al.E_Pa",
                                 "materials.steel.E_Pa"))
     refused(lambda: SweepProblem(four, ((1.0,),) * 4), "axes", "one to three parameters")
-    refused(lambda: SweepProblem(s2, ((1.0,), ())), "axes[1].values", "axis values must be finite")
+    refused(lambda: SweepProblem(s2, ((1.0,), ())), "axes[1].values", exact="axis values must be finite")
     refused(lambda: SweepProblem(s2, ((1.0, math.nan), (2.0,))), "axes[0].values")
     refused(lambda: SweepProblem(s2, ((1.0,), (2.0, math.inf))), "axes[1].values")
     refused(lambda: SweepProblem(s2, ((1.0,), (2.0,)), "zeta"), "quantity", "quantity must be one of",
