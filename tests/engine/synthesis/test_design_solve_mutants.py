@@ -822,6 +822,8 @@ def test_verify_mixed_and_bmax_checks() -> None:
     assert mh.achieved == pytest.approx(HINF4, rel=1e-9)
     checks, *_ = _ver("mixed", Constraints(max_hinf=HINF4), 2.0, 0.5)
     assert checks[-1].ok and checks[-1].note == ""
+    # max_hinf is the mixed method's constraint: another method's check list does not carry it
+    assert [c.name for c in _ver("h2", Constraints(max_hinf=0.5), 2.0, 0.5)[0]] == ["stability", "h2"]
     # mixed: no optimum check (the H2 optimum with an H-infinity bound is not a lower bound)
     assert _ver("mixed", Constraints(max_hinf=1.0), 2.0, 2.0)[0][1].ok
     # bmax on the oscillator with a hand-made gain, against a scan
