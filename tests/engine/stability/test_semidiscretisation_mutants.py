@@ -414,8 +414,30 @@ def test_curved_multiplier_converges_like_bisection(known: KnownCrossing) -> Non
         assert 0 < min(unstable) - max(stable) <= 1e-3 * min(unstable)
         # bracketing by factor 4 from 1e-4 up / 3e-2 down
         n_bracket = next(i for i, t in enumerate(trials) if (t / a_c > 1) != (trials[0] / a_c > 1)) + 1
+        # the refinements stay rtol / 4 inside the bracket known then (regula falsi creeps to lo)
+        lo_k = max(t for t in trials[:n_bracket] if t < a_c)
+        hi_k = min(t for t in trials[:n_bracket] if t >= a_c)
+        for t in trials[n_bracket:]:
+            assert lo_k + 0.25e-3 * hi_k * (1 - 1e-9) <= t <= hi_k - 0.25e-3 * hi_k * (1 - 1e-9), (s, t)
+            lo_k, hi_k = (t, hi_k) if t < a_c else (lo_k, t)
         w0 = 3 * a_c  # a bracket [a, 4a] around a_c is at most 3 a_c wide
         assert len(trials) - n_bracket <= 2 * math.log2(w0 / (1e-3 * a_c)) + 4, (s, len(trials))
+
+
+def test_a_jump_in_the_radius_is_bracketed_without_aiming_below_the_tolerance(known: KnownCrossing) -> None:
+    # rho = (a / a_c)^400, nearly a jump: regula falsi aims at the stable end every time; the
+    # points stay 2 % of the width and then rtol / 4 inside the bracket
+    known.q = 400.0
+    setup = MillingSetup(2, 1e8, 0.3, 0.5, "down")
+    lim = depth_limits(slow_plant(), setup, [200.0], depth_rtol=0.01, start_depth=1e-3, steps=4, factor=3.0)
+    a_c, trials = known.a_c[200.0], known.trials(200.0)
+    assert trials[:3] == pytest.approx([1e-3, 3e-3, 9e-3], rel=1e-14)
+    lo_k, hi_k = 3e-3, 9e-3
+    for t in trials[3:]:
+        assert lo_k + 0.25e-2 * hi_k * (1 - 1e-9) <= t <= hi_k - 0.25e-2 * hi_k * (1 - 1e-9), t
+        assert lo_k + 0.02 * (hi_k - lo_k) * (1 - 1e-9) <= t <= hi_k - 0.02 * (hi_k - lo_k) * (1 - 1e-9), t
+        lo_k, hi_k = (t, hi_k) if t < a_c else (lo_k, t)
+    assert lim.depth_limit[0] == lo_k and 0 < hi_k - lo_k <= 0.01 * hi_k
 
 
 def test_no_boundary_within_a_factor_1e12(monkeypatch: pytest.MonkeyPatch) -> None:
