@@ -716,8 +716,8 @@ def test_sweep_b_max_points():
 def test_sweep_tool_damping():
     desc = small()
     sampler = sweep_sampler(2)
-    prob = SweepProblem(sampler, ((20.0, -1.0), (6e4,)), "tool_damping")
-    ok, bad = prob.run_chunk(0, 2)
+    prob = SweepProblem(sampler, ((-1.0, 20.0), (6e4,)), "tool_damping")
+    bad, ok = prob.run_chunk(0, 2)  # an invalid point does not end the chunk
     tool = build_rig(with_parameters(desc, {"actuators[0].kd_Ns_per_m": 20.0, "actuators[0].kp_N_per_m": 6e4})).tool_mode
     assert (ok.b_max, ok.chatter_frequency_rad_s, ok.status) == (tool.zeta, tool.omega_n_rad_s, "ok")
     assert (bad.b_max, bad.chatter_frequency_rad_s, bad.status) == (0.0, 0.0, "invalid")
