@@ -793,7 +793,7 @@ def test_verify_constraint_checks() -> None:
     g = got["max_control_gain"]
     assert not g.ok and g.bound == 3.0 and g.achieved == pytest.approx(4.0) and g.note == "gain bound exceeded"
     dr = got["min_decay_rate"]
-    assert not dr.ok and dr.bound == 6.0 and np.isnan(dr.achieved) and dr.note == "min_decay_rate: slowest pole has Re = -5 > -6"
+    assert dr.ok is False and dr.bound == 6.0 and np.isnan(dr.achieved) and dr.note == "min_decay_rate: slowest pole has Re = -5 > -6"
     wn = got["max_natural_frequency_rad_s"]
     assert not wn.ok and wn.bound == 4.0 and np.isnan(wn.achieved) and wn.note.startswith("max_natural_frequency_rad_s: ")
     z = got["min_damping"]  # a real pole has damping 1: holds
@@ -916,3 +916,23 @@ def test_verify_peak_at_infinite_frequency() -> None:
     assert metrics["hinf_peak_frequency_rad_s"] is None
     assert metrics["h2"] == float("inf")  # a feedthrough: no finite H2 norm
     assert checks[1].ok
+
+
+def test_verify_gain_norm_and_damping_violation() -> None:
+    # two inputs, u = diag(3, 4) x: the spectral norm of the gain is 4 (Frobenius 5)
+    A = np.diag([-1.0, -2.0])
+    p = plant_from_arrays(A, np.eye(2), np.eye(2), np.vstack([np.eye(2), np.zeros((2, 2))]), np.eye(2), None,
+                          np.vstack([np.zeros((2, 2)), np.eye(2)]), None)
+    K = -np.diag([3.0, 4.0])
+    checks, *_ = _ver("hinf", Constraints(max_control_gain=4.5), 10.0, 0.0, K=K, p=p)
+    g = checks[-1]
+    assert g.name == "max_control_gain" and g.ok and g.achieved == pytest.approx(4.0, rel=1e-12)
+    # a lightly damped loop (zeta 0.1) against a minimum damping of 0.3
+    q = _osc_cross()
+    K = np.array([[0.0, 0.0]])
+    lam = np.linalg.eigvals(q.A)
+    zeta = float(np.min(-lam.real / np.abs(lam)))
+    checks, *_ = _ver("hinf", Constraints(min_damping=0.3), 100.0, 0.0, K=K, p=q)
+    z = [c for c in checks if c.name == "min_damping"]
+    assert len(z) == 1 and z[0].ok is False and z[0].bound == 0.3 and np.isnan(z[0].achieved)
+    assert z[0].note == f"min_damping: smallest damping ratio {zeta:.6g} < 0.3"
