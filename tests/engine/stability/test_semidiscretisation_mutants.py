@@ -665,3 +665,19 @@ def test_milling_chart_fields_grid_and_dict(monkeypatch: pytest.MonkeyPatch) -> 
 
 def sd_single_mode() -> StateSpace:
     return single_mode(1.0, 20 * np.pi, 0.02, units={"length": "mm", "force": "N"})
+
+
+def test_speeds_bracketed_at_different_paces_against_the_hand_built_map() -> None:
+    # 10 % immersion (free flight between the cuts), two speeds started 1e4 apart: one speed's
+    # bracket closes many steps before the other's, so the batch is evaluated on subsets
+    plant = slow_plant()
+    setup = MillingSetup(2, 1e4, 0.3, 0.1, "down")
+    speeds = [155.0, 230.0]
+    lim = depth_limits(plant, setup, speeds, depth_rtol=0.01, start_depth=[1.0, 1e-4], steps=12)
+    W = sd.step_force_matrices(setup, 12, ("x",))
+    assert np.any(np.all(W == 0, axis=(1, 2)))  # some steps are free flight
+    for k, s in enumerate(speeds):
+        lo = lim.depth_limit[k]
+        rho = [np.abs(np.linalg.eigvals(reduced_reference(plant, W, a, 30.0 / s)[1])).max()
+               for a in (lo, lo / (1 - 0.01))]
+        assert rho[0] < 1.0 <= rho[1], (s, lo, rho)
