@@ -485,6 +485,9 @@ def test_depth_limits_accepts_its_bounds(known: KnownCrossing) -> None:
         rtol = kw.get("depth_rtol", 0.005)
         assert 0 < known.a_c[40.0] - lim.depth_limit[0] <= rtol * known.a_c[40.0] * 1.0001
     assert depth_limits(plant, setup, [0.5], start_depth=1e-3, steps=4).depth_limit[0] < known.a_c[40.0]
+    # other steps per vibration and minimum: 10 x tau x 10 = 7.5 at 400 rpm -> at least 21 -> 24
+    lim = depth_limits(plant, setup, [400.0], start_depth=1e-3, steps_per_vibration=10.0, min_steps=21)
+    assert lim.steps_per_period.tolist() == [24]
     # an integer start depth is a depth like any other
     depth_limits(plant, setup, [300.0], start_depth=1, steps=4)
     trials = known.trials(300.0)
