@@ -936,3 +936,21 @@ def test_verify_gain_norm_and_damping_violation() -> None:
     z = [c for c in checks if c.name == "min_damping"]
     assert len(z) == 1 and z[0].ok is False and z[0].bound == 0.3 and np.isnan(z[0].achieved)
     assert z[0].note == f"min_damping: smallest damping ratio {zeta:.6g} < 0.3"
+
+
+def test_mixed_output_feedback() -> None:
+    import control
+
+    from tests.engine.synthesis.synthesis_cases import to_control
+
+    p = _of_scalar()
+    gam = float(control.hinfsyn(to_control(p), 1, 1)[2])
+    r = synthesize(p, "mixed")
+    _common(r, "mixed")
+    assert r.structure == "output_feedback"
+    # the default bound: 1.5 x the H-infinity optimum (attained here with the H2 feedthrough D_k = 0)
+    assert r.constraints.max_hinf == pytest.approx(1.5 * gam, rel=1e-4)
+    A, B, C, D = _loop(p, r.controller)
+    assert np.all(D == 0)
+    assert _hinf_scan(A, B, C, D) <= r.constraints.max_hinf * (1 + 1e-6)
+    assert r.achieved == pytest.approx(_h2_gram(A, B, C), rel=1e-7) and r.achieved <= r.bound
