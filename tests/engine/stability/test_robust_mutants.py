@@ -30,6 +30,7 @@ from app.engine.stability.robust import (
     RobustProblem,
     SampleResult,
     SweepProblem,
+    _structure,
     first_order_share,
     nominal_b_max,
     sample_uniforms,
@@ -277,8 +278,10 @@ def test_evaluate_statuses():
     assert "materials.al.E_Pa" in bad.reason or "al" in bad.reason
     # a damping mode beyond the model: the structure refuses, the sample fails (so does build_rig)
     far = RigDescription.from_dict(doc_with(lambda d: d["damping"]["modes"].append({"mode": 21, "zeta": 0.05})))
-    with pytest.raises(InvalidParameterError):
+    with pytest.raises(InvalidParameterError) as e:
         build_rig(far)
+    assert e.value.field == "damping.modes"
+    refused(lambda: _structure(far), "damping.modes", exact="damping mode 21 does not exist")  # as build_rig
     r = RigSampler(far, ("actuators[0].kd_Ns_per_m",)).evaluate([30.0])
     assert (r.b_max, r.chatter_frequency_rad_s, r.status) == (0.0, 0.0, "failed")
     assert r.reason == "damping mode 21 does not exist"
