@@ -260,9 +260,12 @@ def test_batch_monodromy_is_the_hand_built_map(m: int, cut: list[int]) -> None:
     assert batch.dim == phi.shape[1]
     rho, mu = batch.critical(depth)
     assert mu.dtype == np.complex128
+    # only a W matters: forces 1e18 times smaller in other units give the same map
+    tiny = _Batch(plant, W * 1e-18, tau).monodromy(depth * 1e18)
     for s in range(3):
         ref, full = reduced_reference(plant, W, depth[s], tau[s])
         np.testing.assert_allclose(phi[s], ref, rtol=1e-9, atol=1e-10 * np.abs(ref).max())
+        np.testing.assert_allclose(tiny[s], ref, rtol=1e-9, atol=1e-10 * np.abs(ref).max())
         # the reduction keeps the nonzero multipliers: the dominant one is the full map's
         ev = np.linalg.eigvals(full)
         top = ev[np.argmax(np.abs(ev))]
