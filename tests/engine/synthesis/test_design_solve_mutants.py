@@ -954,3 +954,13 @@ def test_mixed_output_feedback() -> None:
     assert np.all(D == 0)
     assert _hinf_scan(A, B, C, D) <= r.constraints.max_hinf * (1 + 1e-6)
     assert r.achieved == pytest.approx(_h2_gram(A, B, C), rel=1e-7) and r.achieved <= r.bound
+
+
+def test_mixed_bound_and_region_infeasible_together() -> None:
+    # ||T||_inf <= 0.9 alone is feasible (the optimum is 2 sqrt(0.2) = 0.894), a decay rate of 10
+    # alone too, but with the pole at -10 or faster ||T||_inf >= 0.922 (the closed form)
+    assert GAMMA_STAR < 0.9 < _gamma_of_pole(10.0)
+    with pytest.raises(InfeasibleError, match=r"each constraint is feasible alone, but together "
+                       r"\['min_decay_rate', 'max_hinf'\] are infeasible") as e:
+        synthesize(_scalar(), "mixed", constraints={"max_hinf": 0.9, "min_decay_rate": 10.0})
+    assert e.value.field == "constraints"
