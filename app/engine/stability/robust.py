@@ -260,12 +260,16 @@ class RigSampler:
     _cache: dict[str, _Structure] = field(default_factory=dict, repr=False, compare=False)
     _base_json: str | None = field(default=None, repr=False, compare=False)
     _tokens: list[list[str | int]] = field(default_factory=list, repr=False, compare=False)
+    _integer: tuple[bool, ...] = field(default=(), repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        integer = []
         for p in self.paths:
             v = get_parameter(self.desc, p)  # refuses a path that does not exist (field = the path)
             if isinstance(v, bool) or not isinstance(v, int | float):
                 raise InvalidParameterError(f"parameter {p!r} is not a number in the rig (it is {v!r})", field=p)
+            integer.append(isinstance(v, int))
+        self._integer = tuple(integer)
         if self.output not in [s.output for s in self.desc.sensors]:
             raise InvalidParameterError(f"output {self.output!r} is not a sensor of the rig", field="output")
         if self.input not in [a.input for a in self.desc.actuators]:
@@ -291,6 +295,10 @@ class RigSampler:
     def with_values(self, values: Sequence[float] | FloatArray) -> RigDescription:
         """The rig with ``values`` at ``paths``, re-validated (as :func:`with_parameters`).
 
+        A parameter that is an integer in the rig (a node number, a count of elements) takes
+        integral values only, written as integers; any other value is refused naming the path
+        (a sample then reports that reason, not the rig's refusal of a float node).
+
         The document is copied through JSON text, not ``copy.deepcopy`` (10 x faster on the
         seed rig: 0.2 against 2 ms, a tenth of a sample's cost).
         """
@@ -298,11 +306,15 @@ class RigSampler:
             self._base_json = json.dumps(self.desc.to_dict())
             self._tokens = [_tokens(p) for p in self.paths]
         doc = json.loads(self._base_json)
-        for tokens, v in zip(self._tokens, values, strict=True):
+        for path, tokens, integer, v in zip(self.paths, self._tokens, self._integer, values, strict=True):
             node = doc
             for t in tokens[:-1]:
                 node = node[t]
-            node[tokens[-1]] = float(v)
+            x = float(v)
+            if integer and not x.is_integer():
+                raise InvalidParameterError(f"parameter {path!r} is an integer in the rig (a node number or a count); "
+                                            f"{x:g} is not", field=path)
+            node[tokens[-1]] = int(x) if integer else x
         return RigDescription.from_dict(doc)
 
     def evaluate(self, values: Sequence[float] | FloatArray) -> SampleResult:

@@ -182,3 +182,22 @@ def test_sweep_over_two_parameters_equals_pointwise_b_max():
     assert tool.b_max == pytest.approx(build_rig(with_parameters(desc, {"actuators[0].kd_Ns_per_m": 20.0})).tool_mode.zeta)
     with pytest.raises(InvalidParameterError):
         SweepProblem(sampler, ((1.0,),))
+
+
+def test_an_integer_parameter_takes_integral_values_only():
+    """A sensor's node is an integer in the rig: an integral value moves the sensor (b_max as
+    the generic b_max of the rig built with that node), any other is refused naming the path
+    (it used to be written as a float, which the rig refuses with "11.0 is outside the
+    structure", for every sample)."""
+    desc = small()
+    path = "sensors[1].position.node"
+    sampler = RigSampler(desc, (path,))
+    nominal = int(sampler.nominal_values()[0])
+    moved = nominal - 1
+    got = sampler.evaluate([float(moved)])
+    ref = b_max(build_rig(with_parameters(desc, {path: moved})).model, "y_t", "w")
+    assert got.status == "ok" and got.b_max == pytest.approx(ref.b_max, rel=1e-9)
+    assert got.b_max != pytest.approx(b_max(build_rig(desc).model, "y_t", "w").b_max, rel=1e-6)
+    bad = sampler.evaluate([moved + 0.5])
+    assert bad.status == "invalid"
+    assert bad.reason == f"parameter {path!r} is an integer in the rig (a node number or a count); {moved + 0.5:g} is not"
