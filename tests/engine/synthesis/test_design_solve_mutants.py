@@ -475,8 +475,8 @@ def test_hinf_backoff_scale_and_scs() -> None:
     assert r.bound == pytest.approx(r.optimum * 1.1, rel=1e-7)
     A, B, C, D = _loop(p, r.controller)
     assert GAMMA_STAR * (1 - 1e-9) <= _hinf_scan(A, B, C, D) <= r.bound
-    r = synthesize(p, "hinf", solver="scs")
-    assert r.solver == "scs" and r.optimum == pytest.approx(GAMMA_STAR, rel=1e-3)
+    r = synthesize(p, solver="scs")  # the default method is hinf
+    assert r.method == "hinf" and r.solver == "scs" and r.optimum == pytest.approx(GAMMA_STAR, rel=1e-3)
 
 
 def test_h2_state_feedback_against_the_riccati_optimum() -> None:
