@@ -687,3 +687,14 @@ def test_speeds_bracketed_at_different_paces_against_the_hand_built_map() -> Non
         rho = [np.abs(np.linalg.eigvals(reduced_reference(plant, W, a, 30.0 / s)[1])).max()
                for a in (lo, lo / (1 - 0.01))]
         assert rho[0] < 1.0 <= rho[1], (s, lo, rho)
+
+
+def test_milling_chart_grid_uses_the_given_steps() -> None:
+    # the grid's spectral radius at the chart's step count, against the hand-built map
+    sys = sd_single_mode()
+    setup = MillingSetup(2, 1e4, 0.3, 0.4, "up")
+    chart = milling_chart(sys, setup, ("x", "F"), None, (170.0, 170.0), 1, 0.05, steps=6, grid_depths=[0.3])
+    plant = milling_plant(sys, ("x", "F"))
+    _, full = reduced_reference(plant, sd.step_force_matrices(setup, 6, ("x",)), 0.3, 30.0 / 170.0)
+    assert chart.grid is not None
+    assert chart.grid["spectral_radius"][0][0] == pytest.approx(np.abs(np.linalg.eigvals(full)).max(), rel=1e-8)
