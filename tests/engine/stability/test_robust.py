@@ -201,3 +201,6 @@ def test_an_integer_parameter_takes_integral_values_only():
     bad = sampler.evaluate([moved + 0.5])
     assert bad.status == "invalid"
     assert bad.reason == f"parameter {path!r} is an integer in the rig (a node number or a count); {moved + 0.5:g} is not"
+    with pytest.raises(InvalidParameterError) as exc:
+        sampler.with_values([moved + 0.5])
+    assert exc.value.field == path
