@@ -648,7 +648,8 @@ def test_a_parameter_in_the_span_of_an_accepted_one_is_not_moved(al_setup) -> No
     got = {c.target["parameter"] for c in nxt if "members" not in c.data}
     assert KP not in got and KS not in got and {AL, KD} <= got
     by, text = sh.extra["parameter_confounded"][KP]
-    assert by == (KS,) and text.startswith(f"{KP} was not moved: its effect on the response lies in the span")
+    assert by == (KS,) and text == (f"{KP} was not moved: its effect on the response lies in the span of the "
+                                     f"parameters already moved ({KS}), so the data cannot tell it apart from them")
     assert set(sh.extra["parameter_confounded"]) == {KP}
 
 
