@@ -419,7 +419,9 @@ def _bisect(batch: _Batch, a0: FloatArray, rtol: float, speeds: FloatArray, fact
             raise NotConvergedError(
                 f"no stability boundary found within a factor 1e12 of {a0[k]:.3g} at {speeds[k]:.6g} rpm",
                 field="spindle_speed_rpm")
-    side = np.zeros(S, dtype=np.int64)  # Illinois: -1 lo kept twice, +1 hi kept twice
+    # side: +1 after a step that moved lo (hi kept), -1 after one that moved hi, back to 0
+    # when the same end moves twice in a row
+    side = np.zeros(S, dtype=np.int64)
     for _ in range(200):
         active = (hi - lo) > rtol * hi
         if not np.any(active):
@@ -430,7 +432,9 @@ def _bisect(batch: _Batch, a0: FloatArray, rtol: float, speeds: FloatArray, fact
         x = a_lo + (a_hi - a_lo) * (-f_lo) / (f_hi - f_lo)
         width = a_hi - a_lo
         x = np.clip(x, a_lo + 0.02 * width, a_hi - 0.02 * width)
-        # a side kept twice: bisect instead (regula falsi stalls on curved rho)
+        # after a step that kept one end (side != 0) take the midpoint: regula falsi alone stalls
+        # on curved rho, keeping one end for ever; with the midpoints every second step at
+        # least halves the bracket. Regula falsi resumes once the same end has moved twice.
         x = np.where(side[idx] != 0, 0.5 * (a_lo + a_hi), x)
         # never aim finer than the tolerance: a point inside it cannot help
         x = np.clip(x, a_lo + 0.25 * rtol * a_hi, a_hi - 0.25 * rtol * a_hi)
