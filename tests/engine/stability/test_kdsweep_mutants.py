@@ -21,6 +21,7 @@ from app.engine.stability.bmax import b_max
 from app.engine.stability.kdsweep import KDSweep, kd_sweep
 from app.engine.stability.pdopt import pd_optimum
 from app.engine.structure.rig import RigModel, build_rig, load_preset
+from tests.engine.stability.lobe_reference import brute_force_turning_boundary
 
 POINTS, FRF_POINTS, LOBE_POINTS = 4, 12, 15
 
@@ -180,18 +181,7 @@ def brute_force_envelope(sys, speeds_rpm: np.ndarray, radius: float) -> np.ndarr
     w = np.concatenate([np.linspace(1.0, radius, 40001)]
                        + [np.arange(abs(p) - 8.0, abs(p) + 8.0, 0.002) for p in lam])
     w = np.unique(w[(w > 0) & (w <= radius)])
-    G = frequency_response(sys, w, ["y_t"], ["w"]).reshape(-1)
-    neg = G.real < 0
-    depth = np.where(neg, -1.0 / (2.0 * np.where(neg, G.real, -1.0)), np.inf)
-    eps = np.mod(np.pi + 2.0 * np.angle(-G), 2 * np.pi)
-    out = np.full(speeds_rpm.size, np.inf)
-    for i, n in enumerate(speeds_rpm):
-        h = (w * 60.0 / n - eps) / (2 * np.pi)
-        fl = np.floor(h)
-        idx = np.flatnonzero((fl[1:] != fl[:-1]) & neg[1:] & neg[:-1] & (np.abs(np.diff(h)) < 0.5))
-        if idx.size:
-            out[i] = np.minimum(depth[idx], depth[idx + 1]).min()
-    return out
+    return brute_force_turning_boundary(w, frequency_response(sys, w, ["y_t"], ["w"]).reshape(-1), speeds_rpm)
 
 
 def test_lobe_envelope_against_a_brute_force_scan(rig: RigModel, sweep: KDSweep) -> None:

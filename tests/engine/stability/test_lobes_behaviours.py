@@ -11,6 +11,7 @@ import pytest
 from app.engine.core.statespace import StateSpace
 from app.engine.stability.bmax import b_max
 from app.engine.stability.lobes import turning_lobes
+from tests.engine.stability.lobe_reference import brute_force_turning_boundary
 
 M, WN, ZETA = 0.8, 700.0, 0.03
 
@@ -143,18 +144,7 @@ def brute_force_boundary(g, speeds_rpm: np.ndarray) -> np.ndarray:  # noqa: ANN0
     w = np.concatenate([np.arange(150.0, 260.0, 0.002), np.arange(500.0, 600.0, 0.002),
                         np.linspace(260.0, 500.0, 20001), np.linspace(600.0, 3000.0, 40001)])
     w.sort()
-    G = g(w)
-    neg = G.real < 0
-    depth = np.where(neg, -1.0 / (2.0 * np.where(neg, G.real, -1.0)), np.inf)
-    eps = np.mod(np.pi + 2.0 * np.angle(-G), 2 * np.pi)
-    out = np.full(speeds_rpm.size, np.inf)
-    for i, n in enumerate(speeds_rpm):
-        h = (w * 60.0 / n - eps) / (2 * np.pi)
-        fl = np.floor(h)
-        idx = np.flatnonzero((fl[1:] != fl[:-1]) & neg[1:] & neg[:-1] & (np.abs(np.diff(h)) < 0.5))
-        if idx.size:
-            out[i] = np.minimum(depth[idx], depth[idx + 1]).min()
-    return out
+    return brute_force_turning_boundary(w, g(w), speeds_rpm)
 
 
 def test_envelope_keeps_the_crossings_next_to_a_resonance() -> None:
