@@ -41,6 +41,11 @@ def depth_of(w: np.ndarray) -> np.ndarray:
     return 1.0 / (Q0 + Q1 * w)
 
 
+def eps_code(mu: np.ndarray) -> np.ndarray:
+    """epsilon = (pi + 2 arg mu) mod 2 pi, the phase as the code reads it."""
+    return np.mod(np.pi + 2.0 * np.angle(mu), 2 * np.pi)
+
+
 def synthetic_mu(w: np.ndarray) -> np.ndarray:
     """mu with Re mu = DEPTH_SCALE / depth and arg mu = (epsilon - pi) / 2."""
     re = DEPTH_SCALE / depth_of(w)
@@ -72,7 +77,7 @@ def expected_lobes(w: np.ndarray, lo: float, hi: float, teeth: int) -> list[tupl
 
 def test_synthetic_branch_phase_and_depth_are_what_the_code_reads() -> None:
     mu = synthetic_mu(W)
-    np.testing.assert_allclose(np.mod(np.pi + 2 * np.angle(mu), 2 * np.pi), eps_of(W), rtol=1e-12)
+    np.testing.assert_allclose(eps_code(mu), eps_of(W), rtol=1e-12)
     np.testing.assert_allclose(DEPTH_SCALE / mu.real, depth_of(W), rtol=1e-12)
 
 
@@ -131,7 +136,7 @@ def test_lobes_hold_every_grid_point_in_range_and_no_other() -> None:
 
 def test_range_ends_are_inclusive() -> None:
     mu = synthetic_mu(W)
-    eps = np.mod(np.pi + 2.0 * np.angle(mu), 2 * np.pi)  # the phase as the code reads it
+    eps = eps_code(mu)
     n3 = 60.0 * W / (1 * (2 * np.pi * 3 + eps))
     lo, hi = float(n3[2]), float(n3[4])  # speeds of two grid points of lobe 3 (n rises with omega)
     d = lobes_from_mu(W, mu, DEPTH_SCALE, spindle_speed_rpm=(lo, hi))
@@ -174,7 +179,7 @@ def test_zero_phase_point_gives_no_division_warning() -> None:
     # arg mu = -pi/2 to the last bit: epsilon = 0 exactly, lobe 0 at infinite speed
     w = np.array([100.0, 110.0, 120.0])
     mu = np.array([1e-300 - 1j, 0.2 - 0.1j, 0.3 + 0.1j])
-    assert np.mod(np.pi + 2 * np.angle(mu[0]), 2 * np.pi) == 0.0
+    assert eps_code(mu[0]) == 0.0
     d = lobes_from_mu(w, mu, DEPTH_SCALE, spindle_speed_rpm=(100.0, 5000.0))  # RuntimeWarning is an error
     assert all(np.all(np.isfinite(lobe.spindle_speed_rpm)) for lobe in d.lobes)
     assert d.asymptote == pytest.approx(DEPTH_SCALE / 0.3, rel=1e-12)
@@ -200,10 +205,6 @@ def test_asymptote_from_runs_of_positive_real_part(re: list[float]) -> None:
     mu = r * (1.0 + 0.2j)
     d = lobes_from_mu(w, mu, DEPTH_SCALE, spindle_speed_rpm=(100.0, 2000.0))
     assert d.asymptote == pytest.approx(runs_asymptote(r), rel=1e-12)
-
-
-def eps_code(mu: np.ndarray) -> np.ndarray:
-    return np.mod(np.pi + 2.0 * np.angle(mu), 2 * np.pi)
 
 
 def test_runs_are_extended_to_the_zero_crossings_of_re_mu() -> None:
